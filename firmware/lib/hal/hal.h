@@ -1,0 +1,66 @@
+// hal: every register and pin access of the firmware, behind plain functions.
+// hal_avr.cpp implements them on the ATmega32U4; hal_host.cpp on the host with a simulated
+// clock and pins (see hal_host.h) so the modules above run unchanged in native tests.
+#pragma once
+#include <stdint.h>
+#include <stdbool.h>
+
+// Named signals; the pins behind them come from config.h.
+enum HalSignal : uint8_t {
+  HAL_TRIG,       // sonar trigger (COM of the trigger mux)
+  HAL_SEL_A,      // mux select A
+  HAL_SEL_B,      // mux select B
+  HAL_TRIG_INH,   // trigger mux INHIBIT (high = all channels off)
+  HAL_ECHO_INH,   // echo mux INHIBIT
+  HAL_SIGNAL_COUNT
+};
+
+#define HAL_TICKS_PER_US 2  // Timer1 runs at F_CPU/8 = 2 MHz
+
+void hal_init(void);                 // pins to safe levels (both muxes inhibited), Timer1 free-running
+uint32_t hal_millis(void);
+uint16_t hal_ticks(void);            // Timer1 count, wraps every 32.768 ms
+void hal_delay_us(uint16_t us);      // busy wait on Timer1
+void hal_delay_ms(uint16_t ms);      // busy wait that pets the watchdog
+void hal_wdt_pet(void);
+
+void hal_write(HalSignal s, bool high);
+bool hal_echo(void);                 // level on the echo input
+// Echo edge capture (Timer1 input capture on ICP1): arm for one edge, then poll.
+void hal_capture_arm(bool rising);
+bool hal_capture_get(uint16_t *ticks);
+
+// Serial1 (the Bridge or the second console): interrupt-driven receive, polled send.
+void hal_uart_begin(uint32_t baud);
+int16_t hal_uart_read(void);         // -1 when nothing is buffered
+void hal_uart_write(const uint8_t *buf, uint16_t len);
+void hal_uart_flush_rx(void);
+
+uint8_t hal_eeprom_read(uint16_t addr);
+bool hal_eeprom_write(uint16_t addr, uint8_t value);  // false when the byte does not read back
+
+uint8_t hal_reset_flags(void);       // MCUSR as saved before main()
+uint16_t hal_free_ram(void);         // bytes between the heap/bss end and the stack
+
+// Bits of hal_reset_flags() (MCUSR layout); HAL_RESET_WATCHDOG_NOTED is set when the
+// watchdog interrupt saw a hang before the reset (the bootloader may clear MCUSR).
+#define HAL_RESET_POWER 0x01
+#define HAL_RESET_EXTERNAL 0x02
+#define HAL_RESET_BROWNOUT 0x04
+#define HAL_RESET_WATCHDOG 0x08
+#define HAL_RESET_JTAG 0x10
+#define HAL_RESET_USB 0x20
+
+// Portable helpers: atomic blocks (main loop vs. ISR) and tables kept in flash.
+#ifdef __AVR__
+#include <avr/pgmspace.h>
+#include <util/atomic.h>
+#define HAL_ATOMIC ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+#else
+#define HAL_ATOMIC
+#define PROGMEM
+#define PSTR(s) (s)
+#define pgm_read_byte(p) (*(const uint8_t *)(p))
+#define pgm_read_word(p) (*(const uint16_t *)(p))
+#define pgm_read_dword(p) (*(const uint32_t *)(p))
+#endif

@@ -1,0 +1,189 @@
+// hal_avr: the ATmega32U4 implementation of hal.h.
+#ifdef __AVR__
+#include "hal.h"
+#include "hal_avr_pins.h"
+#include <avr/eeprom.h>
+#include <avr/interrupt.h>
+#include <avr/wdt.h>
+#include <util/atomic.h>
+#include <Arduino.h>
+
+// NOTE: .noinit survives a reset; MCUSR must be read before anything clears it.
+static uint8_t reset_flags __attribute__((section(".noinit")));
+static uint16_t wdt_marker __attribute__((section(".noinit")));
+#define WDT_MARKER_MAGIC 0xD06Eu
+
+extern "C" void hal_save_reset(void) __attribute__((naked, used, section(".init3")));
+extern "C" void hal_save_reset(void) {
+  reset_flags = MCUSR;
+  MCUSR = 0;
+  wdt_disable();  // a watchdog reset leaves it running with the shortest period
+}
+
+// The first timeout only interrupts: note it, the second resets.
+ISR(WDT_vect) { wdt_marker = WDT_MARKER_MAGIC; }
+
+#if WATCHDOG_TIMEOUT_MS == 15
+#define WDT_PERIOD WDTO_15MS
+#elif WATCHDOG_TIMEOUT_MS == 30
+#define WDT_PERIOD WDTO_30MS
+#elif WATCHDOG_TIMEOUT_MS == 60
+#define WDT_PERIOD WDTO_60MS
+#elif WATCHDOG_TIMEOUT_MS == 120
+#define WDT_PERIOD WDTO_120MS
+#elif WATCHDOG_TIMEOUT_MS == 250
+#define WDT_PERIOD WDTO_250MS
+#elif WATCHDOG_TIMEOUT_MS == 500
+#define WDT_PERIOD WDTO_500MS
+#elif WATCHDOG_TIMEOUT_MS == 1000
+#define WDT_PERIOD WDTO_1S
+#elif WATCHDOG_TIMEOUT_MS == 2000
+#define WDT_PERIOD WDTO_2S
+#elif WATCHDOG_TIMEOUT_MS == 4000
+#define WDT_PERIOD WDTO_4S
+#else
+#define WDT_PERIOD WDTO_8S
+#endif
+#define WDT_BITS (_BV(WDIE) | _BV(WDE) | (WDT_PERIOD & 7) | ((WDT_PERIOD & 8) ? _BV(WDP3) : 0))
+
+static void wdt_arm(void) {
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    wdt_reset();
+    WDTCSR = _BV(WDCE) | _BV(WDE);
+    WDTCSR = WDT_BITS;
+  }
+}
+
+void hal_init(void) {
+  if (wdt_marker == WDT_MARKER_MAGIC) reset_flags |= HAL_RESET_WATCHDOG;
+  wdt_marker = 0;
+  // Both muxes inhibited before anything else can drive a sensor.
+  HAL_SET(TRIG_MUX_INH_PIN); HAL_OUTPUT(TRIG_MUX_INH_PIN);
+  HAL_SET(ECHO_MUX_INH_PIN); HAL_OUTPUT(ECHO_MUX_INH_PIN);
+  HAL_CLR(MUX_SEL_A_PIN); HAL_OUTPUT(MUX_SEL_A_PIN);
+  HAL_CLR(MUX_SEL_B_PIN); HAL_OUTPUT(MUX_SEL_B_PIN);
+  HAL_CLR(SONAR_TRIG_PIN); HAL_OUTPUT(SONAR_TRIG_PIN);
+  HAL_CLR(SONAR_ECHO_PIN); HAL_INPUT(SONAR_ECHO_PIN);
+  // Timer1 free-running at F_CPU/8 (0.5 us); the core set it up for analogWrite.
+  TCCR1A = 0;
+  TCCR1C = 0;
+  TIMSK1 = 0;
+  TCCR1B = _BV(CS11);
+  TIFR1 = 0xFF;
+  wdt_arm();
+}
+
+uint32_t hal_millis(void) { return millis(); }
+
+uint16_t hal_ticks(void) {
+  uint16_t t;
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { t = TCNT1; }
+  return t;
+}
+
+void hal_delay_us(uint16_t us) {
+  uint16_t start = hal_ticks();
+  uint16_t span = (uint16_t)(us * HAL_TICKS_PER_US);
+  while ((uint16_t)(hal_ticks() - start) < span) {
+  }
+}
+
+void hal_delay_ms(uint16_t ms) {
+  uint32_t start = millis();
+  while ((uint32_t)(millis() - start) < ms) hal_wdt_pet();
+}
+
+void hal_wdt_pet(void) {
+  wdt_reset();
+  if (!(WDTCSR & _BV(WDIE))) wdt_arm();  // the interrupt fired once: arm it again
+}
+
+// NOTE: each case folds to one sbi/cbi, which is atomic against the servo ISR on the same port.
+void hal_write(HalSignal s, bool high) {
+  switch (s) {
+    case HAL_TRIG: if (high) HAL_SET(SONAR_TRIG_PIN); else HAL_CLR(SONAR_TRIG_PIN); break;
+    case HAL_SEL_A: if (high) HAL_SET(MUX_SEL_A_PIN); else HAL_CLR(MUX_SEL_A_PIN); break;
+    case HAL_SEL_B: if (high) HAL_SET(MUX_SEL_B_PIN); else HAL_CLR(MUX_SEL_B_PIN); break;
+    case HAL_TRIG_INH: if (high) HAL_SET(TRIG_MUX_INH_PIN); else HAL_CLR(TRIG_MUX_INH_PIN); break;
+    case HAL_ECHO_INH: if (high) HAL_SET(ECHO_MUX_INH_PIN); else HAL_CLR(ECHO_MUX_INH_PIN); break;
+    default: break;
+  }
+}
+
+bool hal_echo(void) { return HAL_READ(SONAR_ECHO_PIN); }
+
+void hal_capture_arm(bool rising) {
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    if (rising) TCCR1B |= _BV(ICES1); else TCCR1B &= (uint8_t)~_BV(ICES1);
+    TIFR1 = _BV(ICF1);  // NOTE: changing the edge may set ICF1; clear it after
+  }
+}
+
+bool hal_capture_get(uint16_t *ticks) {
+  if (!(TIFR1 & _BV(ICF1))) return false;
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { *ticks = ICR1; }
+  return true;
+}
+
+// ---- Serial1 ----
+#define UART_RX_SIZE 64  // power of two
+static volatile uint8_t uart_rx[UART_RX_SIZE];
+static volatile uint8_t uart_head, uart_tail;
+
+ISR(USART1_RX_vect) {
+  uint8_t b = UDR1;  // NOTE: framing errors are left to the packet CRC
+  uint8_t next = (uint8_t)((uart_head + 1) & (UART_RX_SIZE - 1));
+  if (next != uart_tail) {
+    uart_rx[uart_head] = b;
+    uart_head = next;
+  }
+}
+
+void hal_uart_begin(uint32_t baud) {
+  UCSR1B = 0;
+  UCSR1A = _BV(U2X1);
+  uint16_t ubrr = (uint16_t)((F_CPU / 8 + baud / 2) / baud - 1);
+  UBRR1H = (uint8_t)(ubrr >> 8);
+  UBRR1L = (uint8_t)ubrr;
+  UCSR1C = _BV(UCSZ11) | _BV(UCSZ10);  // 8N1
+  uart_head = uart_tail = 0;
+  UCSR1B = _BV(RXEN1) | _BV(TXEN1) | _BV(RXCIE1);
+}
+
+int16_t hal_uart_read(void) {
+  if (uart_head == uart_tail) return -1;
+  uint8_t b = uart_rx[uart_tail];
+  uart_tail = (uint8_t)((uart_tail + 1) & (UART_RX_SIZE - 1));
+  return b;
+}
+
+void hal_uart_write(const uint8_t *buf, uint16_t len) {
+  while (len--) {
+    while (!(UCSR1A & _BV(UDRE1))) {
+    }
+    UDR1 = *buf++;
+  }
+  // NOTE: the last byte is still in the shift register; replies are read after that anyway.
+}
+
+void hal_uart_flush_rx(void) {
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { uart_tail = uart_head; }
+}
+
+uint8_t hal_eeprom_read(uint16_t addr) { return eeprom_read_byte((const uint8_t *)addr); }
+
+bool hal_eeprom_write(uint16_t addr, uint8_t value) {
+  eeprom_update_byte((uint8_t *)addr, value);
+  return eeprom_read_byte((const uint8_t *)addr) == value;
+}
+
+uint8_t hal_reset_flags(void) { return reset_flags; }
+
+extern char __heap_start;
+extern char *__brkval;
+uint16_t hal_free_ram(void) {
+  char here;
+  char *end = __brkval ? __brkval : &__heap_start;
+  return (uint16_t)(&here - end);
+}
+#endif  // __AVR__

@@ -1,0 +1,21 @@
+// hal_avr_pins: direct port access for a config.h pin number; every macro folds to one sbi/cbi/sbis.
+#pragma once
+#include <avr/io.h>
+#include "config.h"
+
+#define HAL_PORT_OF(pin) \
+  (CONFIG_PIN_PORT(pin) == 'B' ? &PORTB : CONFIG_PIN_PORT(pin) == 'C' ? &PORTC : \
+   CONFIG_PIN_PORT(pin) == 'D' ? &PORTD : CONFIG_PIN_PORT(pin) == 'E' ? &PORTE : &PORTF)
+#define HAL_DDR_OF(pin) \
+  (CONFIG_PIN_PORT(pin) == 'B' ? &DDRB : CONFIG_PIN_PORT(pin) == 'C' ? &DDRC : \
+   CONFIG_PIN_PORT(pin) == 'D' ? &DDRD : CONFIG_PIN_PORT(pin) == 'E' ? &DDRE : &DDRF)
+#define HAL_PIN_OF(pin) \
+  (CONFIG_PIN_PORT(pin) == 'B' ? &PINB : CONFIG_PIN_PORT(pin) == 'C' ? &PINC : \
+   CONFIG_PIN_PORT(pin) == 'D' ? &PIND : CONFIG_PIN_PORT(pin) == 'E' ? &PINE : &PINF)
+#define HAL_MASK_OF(pin) ((uint8_t)(1u << CONFIG_PIN_BIT(pin)))
+
+#define HAL_SET(pin) (*HAL_PORT_OF(pin) |= HAL_MASK_OF(pin))
+#define HAL_CLR(pin) (*HAL_PORT_OF(pin) &= (uint8_t)~HAL_MASK_OF(pin))
+#define HAL_OUTPUT(pin) (*HAL_DDR_OF(pin) |= HAL_MASK_OF(pin))
+#define HAL_INPUT(pin) (*HAL_DDR_OF(pin) &= (uint8_t)~HAL_MASK_OF(pin))
+#define HAL_READ(pin) ((*HAL_PIN_OF(pin) & HAL_MASK_OF(pin)) != 0)

@@ -1,0 +1,221 @@
+// link: see link.h and ../shared/specs/bridge-protocol.md sections 1-3.
+#include "link.h"
+#include "config.h"
+#include "hal.h"
+#ifdef __AVR__
+#include <util/crc16.h>
+#endif
+
+static LinkStats stats;
+static uint8_t index_;
+static bool up;
+static bool started_once;
+static void (*idle_fn)(void);
+
+uint16_t link_crc_update(uint16_t crc, uint8_t byte) {
+#ifdef __AVR__
+  return _crc_ccitt_update(crc, byte);
+#else
+  // Same formula as avr-libc's _crc_ccitt_update (reflected 0x1021, no final XOR).
+  byte ^= (uint8_t)(crc & 0xFF);
+  byte ^= (uint8_t)(byte << 4);
+  return (uint16_t)((((uint16_t)byte << 8) | (crc >> 8)) ^ (uint8_t)(byte >> 4) ^ ((uint16_t)byte << 3));
+#endif
+}
+
+uint16_t link_crc(const uint8_t *p, uint16_t n, uint16_t crc) {
+  while (n--) crc = link_crc_update(crc, *p++);
+  return crc;
+}
+
+void link_init(void) {
+  hal_uart_begin(BRIDGE_BAUD);
+  up = false;
+  index_ = 0;
+  started_once = false;
+  stats = LinkStats();
+}
+
+void link_set_idle(void (*fn)(void)) { idle_fn = fn; }
+bool link_up(void) { return up; }
+void link_down(void) { up = false; }
+const LinkStats *link_stats(void) { return &stats; }
+uint8_t link_index(void) { return index_; }
+
+static void idle(void) {
+  hal_wdt_pet();
+  if (idle_fn) idle_fn();
+}
+
+static void wait_ms(uint16_t ms) {
+  uint32_t start = hal_millis();
+  while ((uint32_t)(hal_millis() - start) < ms) idle();
+}
+
+// One byte within timeout_ms, or -1. Only the long wait for a reply's start runs the idle hook.
+static int16_t recv(uint16_t timeout_ms) {
+  uint32_t start = hal_millis();
+  for (;;) {
+    int16_t c = hal_uart_read();
+    if (c >= 0) return c;
+    if ((uint32_t)(hal_millis() - start) >= timeout_ms) return -1;
+    if (timeout_ms > BRIDGE_BYTE_TIMEOUT_MS) idle();
+  }
+}
+
+static uint16_t tx_crc, rx_crc;
+
+static void put(uint8_t b) {
+  tx_crc = link_crc_update(tx_crc, b);
+  hal_uart_write(&b, 1);
+}
+
+static void send(uint8_t idx, const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb) {
+  uint16_t n = (uint16_t)(na + nb);
+  tx_crc = 0xFFFF;
+  put(0xFF);
+  put(idx);
+  put((uint8_t)(n >> 8));
+  put((uint8_t)n);
+  while (na--) put(*a++);
+  while (nb--) put(*b++);
+  uint16_t crc = tx_crc;
+  put((uint8_t)(crc >> 8));
+  put((uint8_t)crc);
+  stats.tx++;
+}
+
+// One reply byte, added to the running CRC.
+static int16_t get(uint16_t timeout_ms) {
+  int16_t c = recv(timeout_ms);
+  if (c >= 0) rx_crc = link_crc_update(rx_crc, (uint8_t)c);
+  return c;
+}
+
+// Reads one reply for idx; returns its length (payload beyond rxmax is read and dropped) or -1.
+static int16_t receive(uint8_t idx, uint8_t *rx, uint8_t rxmax) {
+  rx_crc = 0xFFFF;
+  if (get(BRIDGE_REPLY_TIMEOUT_MS) != 0xFF) return -1;
+  // NOTE: a stale reply of an earlier index is a failure, as in the stock code.
+  if (get(BRIDGE_BYTE_TIMEOUT_MS) != idx) return -1;
+  int16_t hi = get(BRIDGE_BYTE_TIMEOUT_MS);
+  int16_t lo = get(BRIDGE_BYTE_TIMEOUT_MS);
+  if (hi < 0 || lo < 0) return -1;
+  uint16_t len = (uint16_t)(hi << 8 | lo);
+  for (uint16_t i = 0; i < len; i++) {
+    int16_t c = get(BRIDGE_BYTE_TIMEOUT_MS);
+    if (c < 0) return -1;
+    if (i < rxmax) rx[i] = (uint8_t)c;
+  }
+  uint16_t crc = rx_crc;
+  hi = recv(BRIDGE_BYTE_TIMEOUT_MS);
+  lo = recv(BRIDGE_BYTE_TIMEOUT_MS);
+  if (hi < 0 || lo < 0) return -1;
+  if ((uint16_t)(hi << 8 | lo) != crc) {
+    stats.crc++;
+    return -1;
+  }
+  return (int16_t)(len < rxmax ? len : rxmax);
+}
+
+int16_t link_transfer(const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb, uint8_t *rx,
+                      uint8_t rxmax, uint8_t attempts) {
+  for (uint8_t attempt = 0; attempt < attempts; attempt++) {
+    if (attempt) stats.retry++;
+    send(index_, a, na, b, nb);
+    int16_t n = receive(index_, rx, rxmax);
+    if (n >= 0) {
+      index_++;  // only a valid reply moves the index on
+      stats.rx++;
+      return n;
+    }
+    wait_ms(BRIDGE_RETRY_DELAY_MS);
+    hal_uart_flush_rx();
+  }
+  return LINK_FAIL;
+}
+
+static void write_text(const char *s) {
+  const char *e = s;
+  while (*e) e++;
+  hal_uart_write((const uint8_t *)s, (uint16_t)(e - s));
+}
+
+bool link_start(void) {
+  up = false;
+  if (started_once) stats.restart++;
+  started_once = true;
+  // 1. Silence: boot chatter from U-Boot and the kernel must be over (bounded rounds).
+  for (uint8_t round = 0;; round++) {
+    hal_uart_flush_rx();
+    wait_ms(BRIDGE_SILENCE_MS);
+    if (hal_uart_read() < 0) break;
+    if (round >= 4) return false;
+  }
+  uint8_t rx[4];
+  // 2. Ask a running bridge.py to quit (one attempt), then start a fresh one from the shell.
+  static const uint8_t quit[5] = {'X', 'X', 'X', 'X', 'X'};
+  link_transfer(quit, 5, 0, 0, rx, sizeof rx, 1);
+  write_text("\x03");
+  wait_ms(250);
+  write_text("\n");
+  wait_ms(250);
+  write_text("\n");
+  wait_ms(500);
+  write_text("run-bridge\n");
+  wait_ms(500);
+  hal_uart_flush_rx();
+  // 3. Reset/version: [0, '1', '6', '1'] from bridge.py; byte 0 not 0 is a refusal.
+  static const uint8_t reset[5] = {'X', 'X', '1', '0', '0'};
+  int16_t n = link_transfer(reset, 5, 0, 0, rx, sizeof rx, BRIDGE_BEGIN_RETRIES);
+  if (n < 1 || rx[0] != 0) return false;
+  up = true;
+  return true;
+}
+
+// A transfer whose failure takes the link down.
+static int16_t call(const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb, uint8_t *rx, uint8_t rxmax) {
+  if (!up) return LINK_FAIL;
+  int16_t n = link_transfer(a, na, b, nb, rx, rxmax, BRIDGE_MAX_RETRIES);
+  if (n < 0) up = false;
+  return n;
+}
+
+// A socket command: letter, id, then an optional byte; returns the reply length or LINK_FAIL.
+static int16_t sock(uint8_t letter, uint8_t id, uint8_t extra, uint8_t nextra, const char *data, uint16_t n,
+                    uint8_t *rx, uint8_t rxmax) {
+  uint8_t cmd[3] = {letter, id, extra};
+  return call(cmd, (uint16_t)(2 + nextra), (const uint8_t *)data, n, rx, rxmax);
+}
+
+bool link_listen(uint16_t port) {
+  uint8_t rx[1];
+  int16_t n = sock('N', (uint8_t)(port >> 8), (uint8_t)port, 1, "127.0.0.1", 9, rx, 1);
+  return n == 1 && rx[0] == 1;
+}
+
+int16_t link_accept(void) {
+  uint8_t rx[1];
+  int16_t n = call((const uint8_t *)"k", 1, 0, 0, rx, 1);
+  if (n < 0) return -2;
+  return n == 0 ? -1 : rx[0];
+}
+
+int16_t link_read(uint8_t id, uint8_t *buf, uint8_t max) { return sock('K', id, max, 1, 0, 0, buf, max); }
+
+bool link_write(uint8_t id, const char *data, uint16_t n) {
+  uint8_t rx[1];
+  return sock('l', id, 0, 0, data, n, rx, 1) >= 0;
+}
+
+int8_t link_connected(uint8_t id) {
+  uint8_t rx[1];
+  int16_t n = sock('L', id, 0, 0, 0, 0, rx, 1);
+  if (n < 0) return LINK_FAIL;
+  return (int8_t)(n == 1 && rx[0] == 1);
+}
+
+bool link_close(uint8_t id) {
+  uint8_t rx[1];
+  return sock('j', id, 0, 0, 0, 0, rx, 1) >= 0;
+}

@@ -1,0 +1,127 @@
+// server: see server.h.
+#include "server.h"
+#include "config.h"
+#include "hal.h"
+#include "link.h"
+
+#define NO_CLIENT (-1)
+#define RESTART_BACKOFF_MS 2000
+
+static ExecFn exec_fn;
+static DeferredFn done_fn;
+static bool listening;
+static uint32_t next_start_ms, last_accept_ms, client_since_ms, keepalive_ms;
+static int16_t client = NO_CLIENT;        // being read
+static int16_t move_client = NO_CLIENT;   // waiting for a deferred reply
+static LineBuffer line;
+static char out[SERVER_REPLY_MAX];
+
+void server_init(ExecFn exec, DeferredFn done) {
+  exec_fn = exec;
+  done_fn = done;
+  listening = false;
+  client = move_client = NO_CLIENT;
+  next_start_ms = 0;
+}
+
+bool server_listening(void) { return listening && link_up(); }
+
+static void drop_clients(void) {
+  listening = false;
+  client = NO_CLIENT;
+  move_client = NO_CLIENT;
+}
+
+// "Status: NNN\r\nContent-Type: application/json\r\n\r\n" always has this length (3-digit status).
+#define HEADER_LEN 47
+
+// Executes the finished line of the current client and answers it: the body is formatted behind
+// room for the header, which is written in front once the status is known.
+static void answer(uint8_t state) {
+  uint8_t id = (uint8_t)client;
+  client = NO_CLIENT;
+  Reply r;
+  reply_init(&r, out + HEADER_LEN, sizeof out - HEADER_LEN);
+  uint16_t status = exec_fn(ORIGIN_REST, &line, state, &r);
+  uint16_t len = (uint16_t)(HEADER_LEN + r.len);
+  reply_init(&r, out, HEADER_LEN);
+  reply_header(&r, status == EXEC_DEFERRED ? 200 : status);
+  if (status == EXEC_DEFERRED) {
+    if (link_write(id, out, len)) {
+      move_client = id;
+      keepalive_ms = hal_millis();
+    }
+    return;
+  }
+  if (link_write(id, out, len)) link_close(id);
+}
+
+static void serve_deferred(void) {
+  if (move_client == NO_CLIENT) return;
+  Reply r;
+  reply_init(&r, out, sizeof out);
+  if (done_fn(&r)) {
+    uint8_t id = (uint8_t)move_client;
+    move_client = NO_CLIENT;
+    if (link_write(id, r.buf, r.len)) link_close(id);
+    return;
+  }
+  uint32_t now = hal_millis();
+  if ((uint32_t)(now - keepalive_ms) >= BRIDGE_KEEPALIVE_MS) {
+    keepalive_ms = now;
+    if (!link_write((uint8_t)move_client, " ", 1)) move_client = NO_CLIENT;
+  }
+}
+
+static void serve_client(void) {
+  uint8_t buf[BRIDGE_RX_MAX];
+  int16_t n = link_read((uint8_t)client, buf, sizeof buf);
+  if (n < 0) return;
+  for (int16_t i = 0; i < n; i++) {
+    uint8_t st = line_feed(&line, buf[i]);
+    if (st != LINE_MORE) {
+      answer(st);  // NOTE: bytes after the line end are ignored; one request per connection
+      return;
+    }
+  }
+  if (n == 0) {
+    if (link_connected((uint8_t)client) == 0 ||
+        (uint32_t)(hal_millis() - client_since_ms) >= BRIDGE_CLIENT_TIMEOUT_MS) {
+      link_close((uint8_t)client);  // gone, or never sent its line
+      client = NO_CLIENT;
+    }
+  }
+}
+
+void server_poll(void) {
+  uint32_t now = hal_millis();
+  if (!link_up()) {
+    drop_clients();
+    if ((int32_t)(now - next_start_ms) < 0) return;
+    if (!link_start()) {
+      next_start_ms = hal_millis() + RESTART_BACKOFF_MS;
+      return;
+    }
+  }
+  if (!listening) {
+    listening = link_listen(BRIDGE_PORT);
+    if (!listening) {
+      link_down();  // the bridge refused: start it afresh
+      next_start_ms = hal_millis() + RESTART_BACKOFF_MS;
+      return;
+    }
+  }
+  serve_deferred();
+  if (client != NO_CLIENT) {
+    serve_client();
+  } else if ((uint32_t)(now - last_accept_ms) >= BRIDGE_POLL_MS) {
+    last_accept_ms = now;
+    int16_t id = link_accept();
+    if (id >= 0) {
+      client = id;
+      client_since_ms = hal_millis();
+      line_reset(&line);
+    }
+  }
+  if (!link_up()) drop_clients();
+}

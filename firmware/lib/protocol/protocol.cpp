@@ -1,0 +1,166 @@
+// protocol: parser and line assembly; see protocol.h and docs/protocol.md.
+#include "protocol.h"
+#include "hal.h"
+
+struct CommandSpec {
+  char name[8];
+  uint8_t min_args, max_args;
+};
+
+static const CommandSpec specs[] PROGMEM = {
+    {"US", 1, 2}, {"MOVE", 6, 6}, {"IMU", 0, 0}, {"STATUS", 0, 0},
+    {"STOP", 0, 0}, {"SERVO", 1, 2}, {"CONSOLE", 0, 1}};
+#define SPEC_COUNT (sizeof specs / sizeof specs[0])
+
+// Argument ranges per command (lo, hi); SERVO's pulse range is checked per servo below.
+static const int16_t ranges[][2] PROGMEM = {
+    /* US */ {0, SONAR_COUNT - 1}, {1, SONAR_MAX_READINGS},
+    /* MOVE */ {-100, 100}, {-100, 100}, {-100, 100}, {0, 100}, {0, 100}, {1, MOVE_MAX_COUNT},
+    /* SERVO */ {0, SERVO_COUNT - 1}, {0, 0},
+    /* CONSOLE */ {0, 1}};
+static const uint8_t range_first[] PROGMEM = {0, 2, 0, 0, 0, 8, 10};
+
+static const uint16_t servo_us_range[SERVO_COUNT][2] PROGMEM = {
+    {SERVO0_MIN_US, SERVO0_MAX_US}, {SERVO1_MIN_US, SERVO1_MAX_US},
+    {SERVO2_MIN_US, SERVO2_MAX_US}, {SERVO3_MIN_US, SERVO3_MAX_US}};
+
+static bool is_blank(char c) { return c == ' ' || c == '\t'; }
+static bool is_sep(char c) { return c == ',' || c == '/'; }
+static char upper(char c) { return (c >= 'a' && c <= 'z') ? (char)(c - 'a' + 'A') : c; }
+
+const char *proto_command_name(uint8_t id) {
+  static char name[8];
+  if (id == CMD_NONE || id > SPEC_COUNT) return "";
+  for (uint8_t i = 0; i < sizeof name; i++) name[i] = (char)pgm_read_byte(&specs[id - 1].name[i]);
+  return name;
+}
+
+// Finds the command whose name equals word[0..n) in any case; CMD_NONE if none does.
+static uint8_t lookup(const char *word, uint8_t n) {
+  for (uint8_t id = 0; id < SPEC_COUNT; id++) {
+    uint8_t i = 0;
+    for (; i < n; i++) {
+      char want = (char)pgm_read_byte(&specs[id].name[i]);
+      if (want == 0 || upper(word[i]) != want) break;
+    }
+    if (i == n && pgm_read_byte(&specs[id].name[n]) == 0) return (uint8_t)(id + 1);
+  }
+  return CMD_NONE;
+}
+
+// [+|-] digit{1..6}, nothing else; magnitudes over 32767 saturate.
+static bool parse_int(const char *s, uint8_t n, int16_t *out) {
+  uint8_t i = 0;
+  bool neg = false;
+  if (n && (s[0] == '+' || s[0] == '-')) {
+    neg = s[0] == '-';
+    i = 1;
+  }
+  uint8_t digits = (uint8_t)(n - i);
+  if (digits < 1 || digits > 6) return false;
+  uint16_t v = 0;
+  for (; i < n; i++) {
+    uint8_t d = (uint8_t)(s[i] - '0');
+    if (d > 9) return false;
+    v = v > 3275 ? 32767 : (uint16_t)(v * 10 + d);
+  }
+  if (v > 32767) v = 32767;
+  *out = neg ? (int16_t)-(int16_t)v : (int16_t)v;
+  return true;
+}
+
+uint8_t proto_parse(const char *line, uint8_t len, Command *cmd) {
+  uint8_t i = 0;
+  cmd->id = CMD_NONE;
+  cmd->argc = 0;
+  for (uint8_t a = 0; a < PROTO_MAX_ARGS; a++) cmd->arg[a] = 0;
+
+  // 1. The word: up to a separator or a blank; letters only.
+  while (i < len && is_blank(line[i])) i++;
+  uint8_t w0 = i;
+  while (i < len && !is_sep(line[i]) && !is_blank(line[i])) i++;
+  uint8_t wn = (uint8_t)(i - w0);
+  if (wn == 0) return ERR_EMPTY_COMMAND;
+  uint8_t id = lookup(line + w0, wn);
+  if (id == CMD_NONE) return ERR_UNKNOWN_COMMAND;
+
+  // 2. The fields: split on separators, blanks trimmed; one trailing separator is ignored.
+  // NOTE: text after the word without a separator starts the first field ("US 0 10" -> "0 10").
+  uint8_t start[PROTO_MAX_ARGS], size[PROTO_MAX_ARGS];
+  uint8_t count = 0, last_size = 0;
+  while (i < len && is_blank(line[i])) i++;
+  if (i < len && is_sep(line[i])) i++;
+  uint8_t j = i;
+  while (j < len && is_blank(line[j])) j++;
+  if (j < len) {  // something besides blanks follows
+    uint8_t f0 = i;
+    for (j = i;; j++) {
+      if (j < len && !is_sep(line[j])) continue;
+      uint8_t a = f0, b = j;
+      while (a < b && is_blank(line[a])) a++;
+      while (b > a && is_blank(line[b - 1])) b--;
+      if (count < PROTO_MAX_ARGS) {
+        start[count] = a;
+        size[count] = (uint8_t)(b - a);
+      }
+      last_size = (uint8_t)(b - a);
+      if (count < 255) count++;
+      if (j >= len) break;
+      f0 = (uint8_t)(j + 1);
+    }
+    if (count >= 2 && last_size == 0) count--;  // the one trailing separator
+  }
+
+  // 3. Check the whole line: count, then numbers, then ranges.
+  const CommandSpec *spec = &specs[id - 1];
+  if (count < pgm_read_byte(&spec->min_args) || count > pgm_read_byte(&spec->max_args))
+    return ERR_BAD_ARGUMENT_COUNT;
+  for (uint8_t a = 0; a < count; a++)
+    if (!parse_int(line + start[a], size[a], &cmd->arg[a])) return ERR_NOT_A_NUMBER;
+  if (id == CMD_US && count < 2) cmd->arg[1] = 1;
+  uint8_t first = pgm_read_byte(&range_first[id - 1]);
+  for (uint8_t a = 0; a < count; a++) {
+    int16_t v = cmd->arg[a];
+    int16_t lo = (int16_t)pgm_read_word(&ranges[first + a][0]);
+    int16_t hi = (int16_t)pgm_read_word(&ranges[first + a][1]);
+    if (id == CMD_SERVO && a == 1) {
+      lo = (int16_t)pgm_read_word(&servo_us_range[cmd->arg[0]][0]);
+      hi = (int16_t)pgm_read_word(&servo_us_range[cmd->arg[0]][1]);
+    }
+    if (v < lo || v > hi) return ERR_OUT_OF_RANGE;
+  }
+  cmd->id = id;
+  cmd->argc = count;
+  return ERR_NONE;
+}
+
+void line_reset(LineBuffer *lb) {
+  lb->len = 0;
+  lb->error = ERR_NONE;
+  lb->cr = false;
+}
+
+uint8_t line_feed(LineBuffer *lb, uint8_t byte) {
+  if (byte == '\n') {
+    lb->buf[lb->len] = 0;
+    lb->cr = false;
+    return lb->error ? LINE_ERROR : LINE_READY;  // the caller resets after using the line
+  }
+  if (lb->cr) {  // a CR not followed by LF
+    lb->cr = false;
+    if (!lb->error) lb->error = ERR_BAD_CHARACTER;
+  }
+  if (byte == '\r') {
+    lb->cr = true;
+    return LINE_MORE;
+  }
+  if (lb->len >= LINE_MAX) {
+    lb->error = ERR_LINE_TOO_LONG;  // too long wins over a bad byte: the line is discarded whole
+    return LINE_MORE;
+  }
+  if ((byte < 0x20 && byte != '\t') || byte > 0x7E) {
+    if (!lb->error) lb->error = ERR_BAD_CHARACTER;
+  }
+  lb->buf[lb->len++] = (char)byte;
+  return LINE_MORE;
+}

@@ -1,0 +1,165 @@
+// reply: see reply.h.
+#include "reply.h"
+#include <stdarg.h>
+#include "config.h"
+#include "error_codes.h"
+#include "hal.h"
+
+// Words printed by '@' in a format: fixed words first, then the error names (code + WORD_ERRORS - 1).
+#define X_NAME(code, NAME, name, http) #name "\0"
+static const char words[] PROGMEM =
+    "false\0true\0idle\0moving\0unknown\0power\0external\0brownout\0watchdog\0jtag\0usb\0"
+    ERROR_TABLE(X_NAME);
+#undef X_NAME
+enum { W_FALSE, W_TRUE, W_IDLE, W_MOVING, W_UNKNOWN, W_POWER, W_EXTERNAL, W_BROWNOUT, W_WATCHDOG, W_JTAG,
+       W_USB, WORD_ERRORS };
+#define X_HTTP(code, NAME, name, http) http,
+static const uint16_t error_status[] PROGMEM = {ERROR_TABLE(X_HTTP)};
+#undef X_HTTP
+
+static const char *word(uint8_t n) {
+  const char *p = words;
+  while (n--)
+    while (pgm_read_byte(p++) != 0) {
+    }
+  return p;
+}
+
+void reply_init(Reply *r, char *buf, uint16_t cap) {
+  r->buf = buf;
+  r->cap = cap;
+  r->len = 0;
+  r->overflow = false;
+  r->flush = 0;
+}
+
+void reply_char(Reply *r, char c) {
+  if (r->len >= r->cap && r->flush) r->flush(r);
+  if (r->len < r->cap) r->buf[r->len++] = c;
+  else r->overflow = true;
+}
+
+void reply_str(Reply *r, const char *s) {
+  while (*s) reply_char(r, *s++);
+}
+
+void reply_pstr(Reply *r, const char *s) {
+  for (char c; (c = (char)pgm_read_byte(s)) != 0; s++) reply_char(r, c);
+}
+
+// Digits by repeated subtraction of powers of ten: no 32-bit division on the AVR.
+static const uint32_t pow10[] PROGMEM = {1000000000UL, 100000000UL, 10000000UL, 1000000UL, 100000UL,
+                                         10000UL,      1000UL,      100UL,      10UL,      1UL};
+
+void reply_uint(Reply *r, uint32_t u) {
+  bool started = false;
+  for (uint8_t i = 0; i < 10; i++) {
+    uint32_t p = pgm_read_dword(&pow10[i]);
+    char d = '0';
+    while (u >= p) {
+      u -= p;
+      d++;
+    }
+    if (d != '0' || started || i == 9) {
+      reply_char(r, d);
+      started = true;
+    }
+  }
+}
+
+void reply_int(Reply *r, int32_t v) {
+  uint32_t u = (uint32_t)v;
+  if (v < 0) {
+    reply_char(r, '-');
+    u = (uint32_t)0 - u;
+  }
+  reply_uint(r, u);
+}
+
+void reply_fmt(Reply *r, const char *fmt, ...) {
+  va_list ap;
+  va_start(ap, fmt);
+  for (char c; (c = (char)pgm_read_byte(fmt)) != 0; fmt++) {
+    if (c == '%') reply_int(r, (int16_t)va_arg(ap, int));
+    else if (c == '&') reply_uint(r, va_arg(ap, uint32_t));
+    else if (c == '@') reply_pstr(r, word((uint8_t)va_arg(ap, int)));
+    else reply_char(r, c);
+  }
+  va_end(ap);
+}
+
+const char *error_name(uint8_t code, char *out, uint8_t cap) {
+  out[0] = 0;
+  if (code < 1 || code > ERROR_COUNT || cap == 0) return out;
+  const char *p = word((uint8_t)(WORD_ERRORS - 1 + code));
+  uint8_t i = 0;
+  for (char ch; (ch = (char)pgm_read_byte(p + i)) != 0 && i + 1 < cap; i++) out[i] = ch;
+  out[i] = 0;
+  return out;
+}
+
+uint16_t error_http(uint8_t code) {
+  if (code < 1 || code > ERROR_COUNT) return 400;
+  return pgm_read_word(&error_status[code - 1]);
+}
+
+void reply_error(Reply *r, uint8_t code) {
+  reply_fmt(r, PSTR("{\"err\":%,\"name\":\"@\"}"), code,
+            (code >= 1 && code <= ERROR_COUNT) ? WORD_ERRORS - 1 + code : W_UNKNOWN);
+}
+
+void reply_header(Reply *r, uint16_t status) {
+  reply_fmt(r, PSTR("Status: %\r\nContent-Type: application/json\r\n\r\n"), status);
+}
+
+void reply_us(Reply *r, uint8_t sensor, const int16_t *mm, uint8_t n) {
+  reply_fmt(r, PSTR("{\"us\":%,\"mm\":["), sensor);
+  for (uint8_t i = 0; i < n; i++) {
+    if (i) reply_char(r, ',');
+    if (mm[i] < 0) reply_pstr(r, PSTR("null"));
+    else reply_int(r, mm[i]);
+  }
+  reply_pstr(r, PSTR("]}"));
+}
+
+void reply_move(Reply *r, uint8_t asked, uint8_t done, uint32_t ms, bool stopped) {
+  reply_fmt(r, PSTR("{\"move\":%,\"done\":%,\"ms\":&"), asked, done, ms);
+  reply_pstr(r, stopped ? PSTR(",\"stopped\":true}") : PSTR("}"));
+}
+
+void reply_servo(Reply *r, uint8_t servo, uint16_t us) {
+  reply_fmt(r, PSTR("{\"servo\":%,\"us\":%}"), servo, us);
+}
+
+void reply_console(Reply *r, uint8_t stored, uint8_t active) {
+  reply_fmt(r, PSTR("{\"console\":%,\"active\":%}"), stored, active);
+}
+
+void reply_stop(Reply *r, bool was_moving) {
+  reply_fmt(r, PSTR("{\"stop\":true,\"was\":\"@\"}"), was_moving ? W_MOVING : W_IDLE);
+}
+
+void reply_imu(Reply *r, const ImuReading *m) {
+  reply_fmt(r, PSTR("{\"ax_mg\":%,\"ay_mg\":%,\"az_mg\":%,\"gx_cdps\":%,\"gy_cdps\":%,\"gz_cdps\":%,\"temp_cC\":%}"),
+            m->ax_mg, m->ay_mg, m->az_mg, m->gx_cdps, m->gy_cdps, m->gz_cdps, m->temp_cC);
+}
+
+static uint8_t reset_word(uint8_t f) {
+  // NOTE: the watchdog wins (several flags may be set); no flag at all: the bootloader cleared them.
+  if (f & HAL_RESET_WATCHDOG) return W_WATCHDOG;
+  if (f & HAL_RESET_BROWNOUT) return W_BROWNOUT;
+  if (f & HAL_RESET_JTAG) return W_JTAG;
+  if (f & HAL_RESET_USB) return W_USB;
+  if (f & HAL_RESET_EXTERNAL) return W_EXTERNAL;
+  if (f & HAL_RESET_POWER) return W_POWER;
+  return W_UNKNOWN;
+}
+
+void reply_status(Reply *r, const StatusData *s) {
+  reply_fmt(r, PSTR("{\"fw\":\"" FW_VERSION "\",\"up_ms\":&,\"reset\":\"@\",\"ram_free\":%,\"gait\":\"@\","
+                    "\"servo_us\":[%,%,%,%],\"link\":{\"up\":@,\"rx\":&,\"tx\":&,\"crc\":&,\"retry\":&,"
+                    "\"restart\":&},\"err\":%}"),
+            s->up_ms, reset_word(s->reset_flags), s->ram_free, s->moving ? W_MOVING : W_IDLE, s->servo_us[0],
+            s->servo_us[1], s->servo_us[2], s->servo_us[3], s->link_up ? W_TRUE : W_FALSE, s->rx, s->tx, s->crc,
+            s->retry, s->restart, s->err);
+}

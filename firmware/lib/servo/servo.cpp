@@ -1,0 +1,97 @@
+// servo: the portable part (limits, mapping, ramp); see servo.h.
+#include "servo.h"
+#include "config.h"
+#include "hal.h"
+
+static const uint16_t servo_limits[SERVO_COUNT][2] PROGMEM = {
+    {SERVO0_MIN_US, SERVO0_MAX_US},
+    {SERVO1_MIN_US, SERVO1_MAX_US},
+    {SERVO2_MIN_US, SERVO2_MAX_US},
+    {SERVO3_MIN_US, SERVO3_MAX_US}};
+static const int16_t servo_trim[SERVO_COUNT] PROGMEM = {SERVO0_TRIM_US, SERVO1_TRIM_US, SERVO2_TRIM_US,
+                                                       SERVO3_TRIM_US};
+static const int8_t servo_dir[SERVO_COUNT] PROGMEM = {SERVO0_DIR, SERVO1_DIR, SERVO2_DIR, SERVO3_DIR};
+
+// Shared with the ISR: 16-bit values, read and written in atomic blocks from the main loop.
+volatile uint16_t servo_pos[SERVO_COUNT];
+static volatile uint16_t servo_target[SERVO_COUNT];
+static volatile uint32_t frame_count;
+
+uint16_t servo_min_us(uint8_t i) { return pgm_read_word(&servo_limits[i][0]); }
+uint16_t servo_max_us(uint8_t i) { return pgm_read_word(&servo_limits[i][1]); }
+uint16_t servo_centre_us(uint8_t i) {
+  return (uint16_t)((servo_min_us(i) + servo_max_us(i)) / 2 + (int16_t)pgm_read_word(&servo_trim[i]));
+}
+
+// Rounded x / 100 for x <= 250000 by multiply and shift (no division on the AVR).
+static uint16_t div100(uint32_t x) { return (uint16_t)(((x + 50) * 10486UL) >> 20); }
+
+uint16_t servo_half_pct_to_us(uint8_t i, uint8_t half_pct) {
+  if (half_pct > 200) half_pct = 200;
+  if ((int8_t)pgm_read_byte(&servo_dir[i]) < 0) half_pct = (uint8_t)(200 - half_pct);
+  uint16_t lo = servo_min_us(i), hi = servo_max_us(i), c = servo_centre_us(i);
+  if (half_pct <= 100) return (uint16_t)(lo + div100((uint32_t)(c - lo) * half_pct));
+  return (uint16_t)(c + div100((uint32_t)(hi - c) * (half_pct - 100u)));
+}
+
+void servo_set_target(uint8_t i, uint16_t us) {
+  if (i >= SERVO_COUNT) return;
+  if (us < servo_min_us(i)) us = servo_min_us(i);
+  if (us > servo_max_us(i)) us = servo_max_us(i);
+  HAL_ATOMIC { servo_target[i] = us; }
+}
+
+uint16_t servo_target_us(uint8_t i) {
+  uint16_t v = 0;
+  if (i < SERVO_COUNT) HAL_ATOMIC { v = servo_target[i]; }
+  return v;
+}
+
+uint16_t servo_pos_us(uint8_t i) {
+  uint16_t v = 0;
+  if (i < SERVO_COUNT) HAL_ATOMIC { v = servo_pos[i]; }
+  return v;
+}
+
+bool servo_reached(void) {
+  bool all = true;
+  HAL_ATOMIC {
+    for (uint8_t i = 0; i < SERVO_COUNT; i++)
+      if (servo_pos[i] != servo_target[i]) all = false;
+  }
+  return all;
+}
+
+void servo_hold(void) {
+  HAL_ATOMIC {
+    for (uint8_t i = 0; i < SERVO_COUNT; i++) servo_target[i] = servo_pos[i];
+  }
+}
+
+void servo_frame(void) {
+  for (uint8_t i = 0; i < SERVO_COUNT; i++) {
+    uint16_t p = servo_pos[i], t = servo_target[i];
+    if (p < t) p = (t - p > SERVO_MAX_SPEED_US_PER_FRAME) ? (uint16_t)(p + SERVO_MAX_SPEED_US_PER_FRAME) : t;
+    else if (p > t) p = (p - t > SERVO_MAX_SPEED_US_PER_FRAME) ? (uint16_t)(p - SERVO_MAX_SPEED_US_PER_FRAME) : t;
+    servo_pos[i] = p;
+  }
+  frame_count = frame_count + 1;
+}
+
+uint32_t servo_frames(void) {
+  uint32_t v;
+  HAL_ATOMIC { v = frame_count; }
+  return v;
+}
+
+void servo_isr_start(void);  // servo_isr_avr.cpp; nothing to start on the host
+
+void servo_init(void) {
+  HAL_ATOMIC {
+    for (uint8_t i = 0; i < SERVO_COUNT; i++) servo_pos[i] = servo_target[i] = servo_centre_us(i);
+    frame_count = 0;
+  }
+#ifdef __AVR__
+  servo_isr_start();
+#endif
+}

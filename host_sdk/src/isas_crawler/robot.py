@@ -1,0 +1,241 @@
+"""The robot API: one controller over a crawler that is real (a transport) or simulated (sim.SimCrawler).
+
+    from isas_crawler import Crawler
+    with Crawler.connect("http://arduino.local", password="arduino") as c:
+        c.forward(); print(c.scan()[0].value)
+"""
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from pathlib import Path
+
+from .errors import ArgumentError, CrawlerError, CrawlerTimeout, LinkError, NoEcho, ProtocolError, argument_error
+from .gait import commanded_trace
+from .models import Calibration, default_calibration
+from .protocol import Command, command, parse_line
+from .readings import ImuReading, MoveResult, SonarReading, Status, reduce_readings
+from .runlog import RunLog
+
+SONAR_GAP_S = 0.06  # SONAR_PING_GAP_MS: the firmware spaces readings at least this far apart
+
+
+class BaseCrawler(ABC):
+    """Everything above the wire: argument checks, profiles, the queue, the outlier rule, the run log."""
+
+    def __init__(self, calibration: Calibration | None = None, log=None, sonar_rule="sigma", sonar_k=3.0,
+                 retries=2, timeout=5.0, gait_time_factor=2.0):
+        self.calibration = calibration or default_calibration()
+        self._own_log = isinstance(log, (str, Path))
+        self.log: RunLog | None = RunLog(log) if self._own_log else log
+        reduce_readings(0, (), sonar_rule, sonar_k)  # validates rule and k now, not at the first scan
+        self.sonar_rule, self.sonar_k = sonar_rule, sonar_k
+        self.retries = int(retries)
+        self.timeout = float(timeout)
+        self.gait_time_factor = float(gait_time_factor)  # a MOVE's reply may take this × its commanded duration
+        self._queue: list[tuple[str | tuple, int]] = []
+
+    # ---- the wire ----------------------------------------------------------------------------------
+    @abstractmethod
+    def _exchange(self, cmd: Command, timeout: float) -> dict:
+        """Send one command, return its decoded reply; raise a CrawlerError."""
+
+    def _timeout_for(self, cmd: Command) -> float:
+        if cmd.word == "MOVE":  # the reply comes when the gait is done
+            trace = commanded_trace(cmd.args, calibration=self.calibration)
+            return self.timeout + self.gait_time_factor * (trace[-1][0] - trace[0][0])
+        if cmd.word == "US":
+            return self.timeout + cmd.args[1] * SONAR_GAP_S
+        return self.timeout
+
+    def request(self, cmd: Command) -> dict:
+        """Send cmd and return the reply. Reads are retried after link errors and timeouts; a command that moves
+        the robot only when the error proves it did not run. Firmware rejections are never retried."""
+        attempts = 1 + max(0, self.retries)
+        for attempt in range(attempts):
+            self._log("command", line=cmd.line, attempt=attempt)
+            t0 = time.monotonic()
+            try:
+                reply = self._exchange(cmd, self._timeout_for(cmd))
+            except CrawlerError as e:
+                self._log("reply", line=cmd.line, error=_err_dict(e), elapsed_s=time.monotonic() - t0)
+                transient = isinstance(e, (LinkError, CrawlerTimeout, ProtocolError))  # not auth, not the firmware
+                if transient and attempt + 1 < attempts and (cmd.retry_safe or e.not_executed):
+                    continue
+                raise
+            self._log("reply", line=cmd.line, reply=reply, elapsed_s=time.monotonic() - t0)
+            return reply
+        raise AssertionError("unreachable: the loop returns or raises")
+
+    def call(self, line: str) -> dict:
+        """Send one raw protocol line ("US,0,10" or "us/0/10"); it is checked as the firmware would first."""
+        cmd = parse_line(line)
+        if cmd is None:
+            raise argument_error("empty_command", "an empty line")
+        return self.request(cmd)
+
+    def _log(self, type_, **fields):
+        if self.log is not None:
+            self.log.write(type_, **fields)
+
+    # ---- measuring ---------------------------------------------------------------------------------
+    def sonar(self, sensor: int, samples: int = 10, rule: str | None = None, k: float | None = None,
+              strict: bool = False) -> SonarReading:
+        """`samples` readings of one sonar (0 front, 1 left, 2 back, 3 right) reduced by the outlier rule.
+        strict: raise NoEcho when no reading had an echo (else reading.no_echo is True)."""
+        cmd = command("US", sensor, samples)
+        reply = self.request(cmd)
+        raw = [None if mm is None else mm / 1000.0 for mm in reply["mm"]]
+        reading = reduce_readings(sensor, raw, rule or self.sonar_rule, self.sonar_k if k is None else k)
+        self._log("reading", **reading.to_dict())
+        if strict and reading.no_echo:
+            raise NoEcho(sensor, command=cmd)
+        return reading
+
+    def scan(self, samples: int = 10, rule: str | None = None, k: float | None = None) -> list[SonarReading]:
+        """All four sonars in sensor order (front, left, back, right)."""
+        readings = [self.sonar(s, samples, rule, k) for s in range(4)]
+        self._log("scan", ranges=[r.value for r in readings])
+        return readings
+
+    def imu(self) -> ImuReading:
+        return ImuReading.from_reply(self.request(command("IMU")))
+
+    def status(self) -> Status:
+        return Status.from_reply(self.request(command("STATUS")))
+
+    def stop(self) -> dict:
+        """Halt a running gait (within one servo frame) and hold the pose."""
+        return self.request(command("STOP"))
+
+    def servo(self, index: int, us: int | None = None) -> int:
+        """Read (or set, for calibration) one servo's pulse in µs."""
+        args = (index,) if us is None else (index, us)
+        return self.request(command("SERVO", *args))["us"]
+
+    # ---- moving ------------------------------------------------------------------------------------
+    def move(self, bigfoot: int, front: int, back: int, min_height: int, max_height: int, count: int = 1,
+             *, name: str | None = None) -> MoveResult:
+        """One MOVE (the report's ranges are checked before sending: −100..100, 0..100, count 1..20)."""
+        cmd = command("MOVE", bigfoot, front, back, min_height, max_height, count)
+        result = MoveResult.from_reply(self.request(cmd), name)
+        per_step = self.calibration.profiles[name].move[5] if name else 1
+        self._log("motion", name=name, move=list(cmd.args), done=result.done, steps=result.done // per_step,
+                  stopped=result.stopped)
+        self._after_move(result)
+        return result
+
+    def _after_move(self, result: MoveResult):
+        """Hook for the simulated crawler (it logs its true pose)."""
+
+    def walk(self, name: str, count: int = 1) -> MoveResult:
+        """`count` steps of a named gait profile from the calibration file."""
+        profile = self._profile(name)
+        b, f, k, lo, hi, n = profile.move
+        return self.move(b, f, k, lo, hi, n * int(count), name=name)
+
+    def _profile(self, name):
+        try:
+            return self.calibration.profiles[name]
+        except KeyError:
+            raise ArgumentError(None, "unknown_profile",
+                                f"no gait profile {name!r} (have {', '.join(self.calibration.profiles)})") from None
+
+    def forward(self, count: int = 1) -> MoveResult:
+        return self.walk("forward", count)
+
+    def backward(self, count: int = 1) -> MoveResult:
+        return self.walk("backward", count)
+
+    def turn_left(self, count: int = 1) -> MoveResult:
+        return self.walk("turn_left", count)
+
+    def turn_right(self, count: int = 1) -> MoveResult:
+        return self.walk("turn_right", count)
+
+    def step_left(self, count: int = 1) -> MoveResult:
+        return self.walk("step_left", count)
+
+    def step_right(self, count: int = 1) -> MoveResult:
+        return self.walk("step_right", count)
+
+    # ---- the queue (the report's GUI queued key presses and ran them on space) ---------------------------
+    def queue(self, motion, count: int = 1) -> list:
+        """Queue a profile name or a MOVE argument tuple (b, f, k, lo, hi, n); checked now, sent by execute()."""
+        if isinstance(motion, str):
+            self._profile(motion)
+        else:
+            command("MOVE", *motion)
+            motion = tuple(motion)
+        if not (isinstance(count, int) and count >= 1):
+            raise argument_error("out_of_range", f"count must be a positive integer, got {count!r}")
+        self._queue.append((motion, count))
+        return self.queued
+
+    @property
+    def queued(self) -> list:
+        return list(self._queue)
+
+    def clear_queue(self):
+        self._queue.clear()
+
+    def execute(self, on_step=None) -> list[MoveResult]:
+        """Run the queue in order. A failure or a STOP leaves that motion and the rest queued (nothing lost).
+        on_step(motion, result) is called after each motion (e.g. to scan and update SLAM)."""
+        results = []
+        while self._queue:
+            motion, count = self._queue[0]
+            result = self.walk(motion, count) if isinstance(motion, str) else self.move(*motion[:5], motion[5] * count)
+            if result.stopped or result.done < result.asked:
+                break
+            self._queue.pop(0)
+            results.append(result)
+            if on_step is not None:
+                on_step(motion, result)
+        return results
+
+    # ---- lifetime ----------------------------------------------------------------------------------
+    def close(self):
+        if self._own_log and self.log is not None:
+            self.log.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _err_dict(e: CrawlerError) -> dict:
+    return {"type": type(e).__name__, "code": getattr(e, "code", None), "name": getattr(e, "name", None),
+            "message": str(e)}
+
+
+class Crawler(BaseCrawler):
+    """A crawler behind a transport (REST or serial); see Crawler.connect."""
+
+    def __init__(self, transport, **kw):
+        super().__init__(**kw)
+        self.transport = transport
+        self._log("start", target=getattr(transport, "url", ""), transport=type(transport).__name__)
+
+    @classmethod
+    def connect(cls, url: str, password: str | None = None, timeout: float = 5.0, **kw):
+        """Connect by URL: http://HOST[:PORT] (REST), serial:///dev/ttyACM0 or any pyserial URL, 'twin'
+        ($ISAS_TWIN_URL), or sim / sim://SCENE.json (a SimCrawler). timeout: seconds per reply (a MOVE gets
+        its gait's duration on top)."""
+        if url == "sim" or str(url).startswith("sim://"):
+            from .sim import SimCrawler, default_scene_path, load_scene
+            path = str(url)[len("sim://"):] or default_scene_path()
+            return SimCrawler(load_scene(path), timeout=timeout, **kw)
+        from .transport import open_transport
+        return cls(open_transport(url, password=password, timeout=timeout), timeout=timeout, **kw)
+
+    def _exchange(self, cmd: Command, timeout: float) -> dict:
+        return self.transport.exchange(cmd, timeout)
+
+    def close(self):
+        try:
+            self.transport.close()
+        finally:
+            super().close()

@@ -1,0 +1,181 @@
+"""The simulated world: cone casting against hand-computed geometry, scene validation, SimCrawler on a route."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from isas_crawler import models, runlog, sim
+from isas_crawler.models import Beam
+
+CONE = math.radians(15)
+H = CONE / 2
+BEAM = Beam(0.0, 0.0, 0.0, CONE, 2.0)  # at the body origin, facing forward
+
+
+def scene(*walls):
+    return sim.scene_from_dict({"walls": [list(map(list, w)) for w in walls]})
+
+
+def cast(*walls, pose=(0, 0, 0), beam=BEAM):
+    return sim.cast_cone(scene(*walls), pose, beam)
+
+
+def test_wall_straight_ahead():
+    assert cast([[1, -1], [1, 1]]) == pytest.approx(1.0)
+    assert cast([[1, -1], [1, 1]], pose=(0.25, 0.1, 0)) == pytest.approx(0.75)
+
+
+def test_oblique_wall_nearest_point_on_the_cone_edge():
+    # line x + y = 1: its foot (0.5, 0.5) is at 45°, outside the cone; the nearest point inside is on the +7.5° edge
+    assert cast([[2, -1], [-1, 2]]) == pytest.approx(1 / (math.cos(H) + math.sin(H)))
+
+
+def test_corners():
+    assert cast([[2, -1], [1, 0], [2, 1]]) == pytest.approx(1.0)  # a convex corner pointing at the sensor
+    room_corner = [[1, -1], [1, 1], [-1, 1]]  # facing 45° into a concave corner: the edges reach the walls first
+    assert cast(room_corner, pose=(0, 0, math.pi / 4)) == pytest.approx(1 / math.cos(math.pi / 4 - H))
+
+
+def test_parallel_walls():
+    # a corridor 0.2 m wide along the beam: the cone edges reach the walls at 0.1 / sin 7.5°
+    assert cast([[0, 0.1], [5, 0.1]], [[0, -0.1], [5, -0.1]]) == pytest.approx(0.1 / math.sin(H))
+    # a wall lying on the beam's axis: its near end
+    assert cast([[0.5, 0], [3, 0]]) == pytest.approx(0.5)
+
+
+def test_grazing_the_cone_edge():
+    edge = [[0.5 * math.cos(-H), 0.5 * math.sin(-H)], [1.5 * math.cos(-H), 1.5 * math.sin(-H)]]
+    assert cast(edge) == pytest.approx(0.5)
+    just_outside = [[0.5 * math.cos(-H - 1e-3), 0.5 * math.sin(-H - 1e-3)],
+                    [1.5 * math.cos(-H - 1e-3), 1.5 * math.sin(-H - 1e-3)]]
+    assert cast(just_outside) is None
+
+
+def test_no_echo_cases():
+    assert cast([[2.5, -1], [2.5, 1]]) is None  # beyond max range
+    assert cast([[-1, -1], [-1, 1]]) is None  # behind the sensor: the wedge has no back lobe
+    assert cast([[1, 0.5], [2, 0.5]]) is None  # beside the cone
+    assert sim.cast_cone(sim.scene_from_dict({"walls": []}), (0, 0, 0), BEAM) is None
+
+
+def test_mounting_offsets_and_rotation():
+    walls = [[[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]]  # a 2 m box around the origin
+    b = models.SONAR_BEAMS
+    assert sim.cast_cone(scene(*walls), (0, 0, 0), b[0]) == pytest.approx(1 - b[0].x)
+    # facing +y, the right sensor (3) looks along world +x
+    assert sim.cast_cone(scene(*walls), (0, 0, math.pi / 2), b[3]) == pytest.approx(1 - abs(b[3].y))
+    # facing −x, the back sensor (2) looks along world +x from 0.5 + 0.07
+    assert sim.cast_cone(scene(*walls), (0.5, 0, math.pi), b[2]) == pytest.approx(1 - 0.5 - abs(b[2].x))
+
+
+@pytest.mark.parametrize("d,msg", [
+    ([], "expected a JSON object"),
+    ({"name": "x"}, "missing 'walls'"),
+    ({"walls": {}}, "list of polylines"),
+    ({"walls": [[[0, 0]]]}, r"walls\[0\]: a polyline needs at least two"),
+    ({"walls": [[[0, 0], [1]]]}, r"walls\[0\]\[1\]: expected \[x, y\]"),
+    ({"walls": [[[0, 0], [1, "a"]]]}, r"walls\[0\]\[1\]\[1\]: expected a finite number"),
+    ({"walls": [[[0, 0], [1, float("nan")]]]}, "finite"),
+    ({"walls": [], "start": [0, 0]}, r"start: expected \[x, y, theta\]"),
+    ({"walls": [], "start": [0, 0, True]}, r"start\[2\]"),
+    ({"walls": [], "name": 3}, "name: expected a string"),
+])
+def test_scene_validation_errors(d, msg):
+    with pytest.raises(sim.SceneError, match=msg):
+        sim.scene_from_dict(d, "s.json")
+
+
+def test_scene_round_trip_keeps_unknown_keys(tmp_path):
+    d = {"name": "t", "walls": [[[0, 0], [1, 0]]], "start": [0.1, 0.2, 0.3], "lights": [{"x": 1}], "note": "kept"}
+    p = tmp_path / "s.json"
+    p.write_text(json.dumps(d))
+    s = sim.load_scene(p)
+    assert s.start == (0.1, 0.2, 0.3) and s.extra == {"lights": [{"x": 1}], "note": "kept"}
+    sim.save_scene(s, tmp_path / "t.json")
+    assert json.loads((tmp_path / "t.json").read_text()) == d
+    (tmp_path / "bad.json").write_text("{\n  oops")
+    with pytest.raises(sim.SceneError, match="not JSON"):
+        sim.load_scene(tmp_path / "bad.json")
+    assert sim.scene_from_dict({"walls": []}).start == (0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("name", ["table", "corridor", "room"])
+def test_shipped_scenes_load(name):
+    s = sim.load_scene(sim.SCENES_DIR / f"{name}.json")
+    assert s.name == name and len(s.segments) >= 4
+
+
+def test_default_scene_sonars_see_walls_everywhere_on_the_route():
+    s = sim.load_scene(sim.default_scene_path())
+    x0, y0, x1, y1 = s.bounds()
+    assert 1.5 <= x1 - x0 <= 1.7 and 1.1 <= y1 - y0 <= 1.3
+    route = sim.load_route(sim.SCENES_DIR / "table.route.json")
+    assert 90 <= len(route) <= 120 and set(route) == set(models.PROFILE_NAMES)
+    cal = models.load_calibration()
+    pose = np.array(s.start)
+    for m in route:
+        pose = models.compose(pose, cal.profiles[m].mean)
+        assert all(r is not None for r in sim.true_ranges(s, pose, cal.beams))
+        assert min(r for r in sim.true_ranges(s, pose, cal.beams)) > 0.05  # keeps clear of the walls
+
+
+def test_sim_crawler_walks_the_route_and_scans_match_geometry(tmp_path):
+    s = sim.load_scene(sim.default_scene_path())
+    route = sim.load_route(sim.SCENES_DIR / "table.route.json")
+    log = tmp_path / "run.jsonl"
+    c = sim.SimCrawler(s, seed=11, log=log)
+    noise = c.calibration.sonar_noise
+    worst = 0.0
+    for m in route:
+        getattr(c, m)()
+        truth = c.true_ranges()
+        for reading, r in zip(c.scan(), truth):
+            assert reading.no_echo == (r is None)
+            if r is not None:
+                # mean of 10 readings: within 4 standard errors of the noise model (plus mm rounding)
+                z = abs(reading.value - r) / (noise.sigma(r) / math.sqrt(10) + 0.0005)
+                worst = max(worst, z)
+                assert len(reading.raw) == 10
+    assert worst < 4.5
+    assert c.true_path.shape == (len(route) + 1, 3)
+    c.close()
+    recs = runlog.read_runlog(log)
+    kinds = {r["type"] for r in recs}
+    assert {"start", "command", "reply", "reading", "scan", "motion", "pose"} <= kinds
+    steps = runlog.steps(recs)
+    assert [st["motion"] for st in steps] == route
+    assert steps[-1]["true_pose"] == pytest.approx(c.true_pose.tolist())
+
+
+def test_sim_crawler_is_reproducible_and_noisy():
+    s = sim.load_scene(sim.default_scene_path())
+    paths = []
+    for seed in (5, 5, 6):
+        c = sim.SimCrawler(s, seed=seed)
+        for _ in range(5):
+            c.forward()
+            c.step_right()
+        paths.append(c.true_path)
+    assert np.array_equal(paths[0], paths[1]) and not np.array_equal(paths[0], paths[2])
+    ideal = models.compose(np.array(s.start), [0.15, -0.12, 0])
+    assert np.hypot(*(paths[0][-1, :2] - ideal[:2])) < 0.1
+
+
+def test_sim_crawler_raw_commands_and_queue():
+    c = sim.SimCrawler(sim.load_scene(sim.default_scene_path()), seed=1)
+    assert c.answer("US,9") == '{"err":4,"name":"out_of_range"}' and c.answer("") == ""
+    r = c.call("us/0/3")
+    assert r["us"] == 0 and len(r["mm"]) == 3
+    c.queue("forward")
+    c.queue((0, -60, 60, 0, 100, 1), count=2)
+    res = c.execute()
+    assert [x.done for x in res] == [1, 2] and not c.queued
+    assert len(c.true_path) == 4 and c.true_pose[2] > 0.3
+    before = c.true_pose
+    assert c.servo(0, 1700) == 1700  # height is 100 % after a MOVE: the big foot is in the air
+    assert c.true_pose == pytest.approx(before)
+    c.servo(1, c.calibration.servos[1].to_us(0))  # lower it: now it carries the body
+    c.servo(0, 1500)  # the big foot moves back 20 %, so the body goes forward 20 % of a stroke
+    assert c.true_pose == pytest.approx(models.compose(before, [20 * c.calibration.gait.big_stroke, 0, 0]))
+    assert c.status().servo_us[0] == 1500 and c.imu().accel[2] == pytest.approx(9.8, abs=0.2)

@@ -1,0 +1,384 @@
+/* main.c: crawler-rig — the firmware ELF on a simulated ATmega32U4 with the crawler's parts, paced to the
+ * wall clock (or free-running), served by a text control channel (docs/rig.md). */
+#include "rig.h"
+#include <sim_elf.h>
+#include <errno.h>
+#include <math.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#define SLICE_CYCLES (1000u * CYCLES_PER_US)   /* serve the channels every simulated millisecond */
+#define MCUSR 0x54
+#define WDRF_BIT 3
+#define MAX_LAG_US 100000                     /* behind by more: stop trying to catch up */
+
+avr_t *g_avr;
+double g_speed_target = 1.0;
+int g_quiet;
+
+static volatile sig_atomic_t got_signal;
+static void (*core_reset)(avr_t *);
+static int reset_seen, reset_by_command, halted;
+static uint64_t anchor_wall, anchor_sim, start_wall, start_sim;
+static uint64_t win_wall, win_sim;
+static double win_ratio = -1;
+
+void rig_log(const char *fmt, ...)
+{
+	if (g_quiet)
+		return;
+	va_list ap;
+	va_start(ap, fmt);
+	fprintf(stderr, "crawler-rig: ");
+	vfprintf(stderr, fmt, ap);
+	fprintf(stderr, "\n");
+	va_end(ap);
+}
+
+static void logger(avr_t *avr, const int level, const char *fmt, va_list ap)
+{
+	(void)avr;
+	/* simavr's own messages: stderr only, stdout belongs to the control channel */
+	if (level <= LOG_WARNING && !g_quiet)
+		vfprintf(stderr, fmt, ap);
+}
+
+static void no_sleep(avr_t *avr, avr_cycle_count_t howlong)
+{
+	(void)avr; (void)howlong;   /* pacing is ours (main loop), not simavr's usleep */
+}
+
+static void reset_hook(avr_t *avr)
+{
+	clock_note_reset();
+	if (core_reset)
+		core_reset(avr);
+	ram_paint(avr);
+	sonar_reset();
+	servo_reset();
+	mpu_reset();
+	twi_fix_reset();
+	uart_reset();
+	reset_seen = 1;
+}
+
+void rig_reset_avr(void)
+{
+	reset_by_command = 1;
+	avr_reset(g_avr);
+	halted = 0;
+}
+
+int rig_halted(void) { return halted; }
+
+static void reanchor(void)
+{
+	anchor_wall = wall_us();
+	anchor_sim = clock_us();
+}
+
+void rig_speed_set(double x)
+{
+	g_speed_target = x;
+	reanchor();
+}
+
+void rig_speed_report(char *buf, size_t n)
+{
+	uint64_t w = wall_us() - start_wall, s = clock_us() - start_sim;
+	double total = w ? (double)s / (double)w : 0.0;
+	double win = win_ratio >= 0 ? win_ratio : total;
+	snprintf(buf, n, "ok target=%g ratio=%.4f total_ratio=%.4f sim_us=%llu wall_us=%llu", g_speed_target, win,
+			total, (unsigned long long)s, (unsigned long long)w);
+}
+
+static void measure(void)
+{
+	uint64_t now = wall_us();
+	if (now - win_wall >= 1000000) {
+		win_ratio = (double)(clock_us() - win_sim) / (double)(now - win_wall);
+		win_wall = now;
+		win_sim = clock_us();
+	}
+}
+
+/* > 0: simulated time is ahead of the paced wall clock by that many µs */
+static double pacing_ahead_us(void)
+{
+	if (g_speed_target <= 0)
+		return 0;
+	double due_wall = (double)(clock_us() - anchor_sim) / g_speed_target;
+	return due_wall - (double)(wall_us() - anchor_wall);
+}
+
+static void on_signal(int s)
+{
+	got_signal = s;
+}
+
+static void after_reset(void)
+{
+	int wd = (g_avr->data[MCUSR] >> WDRF_BIT) & 1;
+	const char *cause = reset_by_command ? "command" : (wd ? "watchdog" : "other");
+	control_event("reset cause=%s t_us=%llu", cause, (unsigned long long)clock_us());
+	if (!reset_by_command)
+		rig_log("RESET cause=%s at t_us=%llu", cause, (unsigned long long)clock_us());
+	reset_seen = 0;
+	reset_by_command = 0;
+}
+
+static void wait_fds(uint64_t max_us)
+{
+	struct pollfd pf[4];
+	int fds[3], n = 0;
+	control_poll_fds(fds, &n);
+	for (int i = 0; i < n; i++)
+		pf[i] = (struct pollfd){.fd = fds[i], .events = POLLIN};
+	pf[n++] = (struct pollfd){.fd = uart_fd(), .events = POLLIN | (uart_wants_write() ? POLLOUT : 0)};
+	struct timespec ts = {.tv_sec = (time_t)(max_us / 1000000u), .tv_nsec = (long)(max_us % 1000000u) * 1000};
+	ppoll(pf, (nfds_t)n, &ts, NULL);
+}
+
+static void usage(void)
+{
+	fprintf(stderr,
+		"usage: crawler-rig [--speed X] [--control PATH] [--pty-link PATH] [--eeprom FILE] [--eeprom-hex HEX]\n"
+		"                   [--eeprom-byte ADDR=VAL]... [--seed N] [--echo-delay-us N] [--sound-mps X]\n"
+		"                   [--trace N] [--timeout S] [--sim-limit S] [--quiet] FIRMWARE.elf\n"
+		"control channel: docs/rig.md\n");
+}
+
+static int num_arg(const char *opt, const char *s, double lo, double hi, double *v)
+{
+	char *e;
+	errno = 0;
+	double x = strtod(s, &e);
+	if (errno || e == s || *e || !isfinite(x) || x < lo || x > hi) {
+		fprintf(stderr, "crawler-rig: %s: '%s' is not a number in %g..%g\n", opt, s, lo, hi);
+		return -1;
+	}
+	*v = x;
+	return 0;
+}
+
+int main(int argc, char **argv)
+{
+	const char *elf = NULL, *control = NULL, *pty_link = NULL, *ee_file = NULL, *ee_hex = NULL;
+	const char *ee_bytes[64];
+	int n_ee_bytes = 0;
+	double seed = 1, trace = 8192, timeout_s = 0, sim_limit_s = 0;
+
+	for (int i = 1; i < argc; i++) {
+		const char *a = argv[i];
+		const char *val = i + 1 < argc ? argv[i + 1] : NULL;
+		int takes = strcmp(a, "--quiet") && strcmp(a, "--help") && strncmp(a, "--", 2) == 0;
+		if (takes && !val) {
+			fprintf(stderr, "crawler-rig: %s needs a value\n", a);
+			return 1;
+		}
+		if (!strcmp(a, "--help")) {
+			usage();
+			return 0;
+		} else if (!strcmp(a, "--quiet")) {
+			g_quiet = 1;
+		} else if (!strcmp(a, "--speed")) {
+			if (num_arg(a, val, 0, 1000, &g_speed_target)) return 1;
+		} else if (!strcmp(a, "--control")) {
+			control = val;
+		} else if (!strcmp(a, "--pty-link")) {
+			pty_link = val;
+		} else if (!strcmp(a, "--eeprom")) {
+			ee_file = val;
+		} else if (!strcmp(a, "--eeprom-hex")) {
+			ee_hex = val;
+		} else if (!strcmp(a, "--eeprom-byte")) {
+			if (n_ee_bytes == 64) {
+				fprintf(stderr, "crawler-rig: at most 64 --eeprom-byte options\n");
+				return 1;
+			}
+			ee_bytes[n_ee_bytes++] = val;
+		} else if (!strcmp(a, "--seed")) {
+			if (num_arg(a, val, 0, 9007199254740992.0, &seed)) return 1;
+		} else if (!strcmp(a, "--echo-delay-us")) {
+			if (num_arg(a, val, 0, 30000, &g_echo_delay_us)) return 1;
+		} else if (!strcmp(a, "--sound-mps")) {
+			if (num_arg(a, val, 100, 1000, &g_sound_mps)) return 1;
+		} else if (!strcmp(a, "--trace")) {
+			if (num_arg(a, val, 16, 1 << 22, &trace)) return 1;
+		} else if (!strcmp(a, "--timeout")) {
+			if (num_arg(a, val, 0, 1e7, &timeout_s)) return 1;
+		} else if (!strcmp(a, "--sim-limit")) {
+			if (num_arg(a, val, 0, 1e7, &sim_limit_s)) return 1;
+		} else if (a[0] == '-' && a[1]) {
+			fprintf(stderr, "crawler-rig: unknown option %s\n", a);
+			usage();
+			return 1;
+		} else if (!elf) {
+			elf = a;
+			continue;
+		} else {
+			fprintf(stderr, "crawler-rig: one firmware ELF only (got %s and %s)\n", elf, a);
+			return 1;
+		}
+		if (takes)
+			i++;
+	}
+	if (!elf) {
+		usage();
+		return 1;
+	}
+
+	avr_global_logger_set(logger);
+	elf_firmware_t fw;
+	memset(&fw, 0, sizeof fw);
+	if (access(elf, R_OK) != 0 || elf_read_firmware(elf, &fw) != 0) {
+		fprintf(stderr, "crawler-rig: cannot read firmware ELF %s\n", elf);
+		return 1;
+	}
+	if (ram_read_symbols(elf) != 0) {
+		fprintf(stderr, "crawler-rig: %s has no __heap_start/_end symbol (not an avr-gcc ELF?)\n", elf);
+		return 1;
+	}
+	g_avr = avr_make_mcu_by_name("atmega32u4");
+	if (!g_avr || avr_init(g_avr) != 0) {
+		fprintf(stderr, "crawler-rig: simavr has no atmega32u4 core\n");
+		return 1;
+	}
+	fw.frequency = RIG_F_HZ;
+	avr_load_firmware(g_avr, &fw);
+	g_avr->frequency = RIG_F_HZ;
+	g_avr->sleep = no_sleep;
+	g_avr->log = LOG_WARNING;
+
+	/* EEPROM: simavr starts it erased (0xFF); the ELF's .eeprom section, then the options, go on top */
+	char err[256];
+	if (ee_file && eeprom_load_file(g_avr, ee_file, err, sizeof err) != 0) {
+		fprintf(stderr, "crawler-rig: --eeprom %s\n", err);
+		return 1;
+	}
+	if (ee_hex) {
+		uint8_t b[1024];
+		size_t l;
+		if (hex_decode(ee_hex, b, g_avr->e2end + 1u, &l) != 0 || eeprom_write(g_avr, 0, b, l) != 0) {
+			fprintf(stderr, "crawler-rig: --eeprom-hex: need an even number of hex digits, at most %u bytes\n",
+					g_avr->e2end + 1u);
+			return 1;
+		}
+	}
+	for (int i = 0; i < n_ee_bytes; i++) {
+		char *e1, *e2;
+		unsigned long addr = strtoul(ee_bytes[i], &e1, 0);
+		unsigned long val = *e1 == '=' ? strtoul(e1 + 1, &e2, 0) : 256;
+		if (*e1 != '=' || *e2 || e1 == ee_bytes[i] || e2 == e1 + 1 || addr > g_avr->e2end || val > 255) {
+			fprintf(stderr, "crawler-rig: --eeprom-byte '%s': want ADDR=VAL, ADDR 0..%u, VAL 0..255\n",
+					ee_bytes[i], g_avr->e2end);
+			return 1;
+		}
+		uint8_t b = (uint8_t)val;
+		eeprom_write(g_avr, (uint32_t)addr, &b, 1);
+	}
+
+	if (control_init(control) != 0)
+		return 1;
+	sonar_seed((uint64_t)seed);
+	sonar_init(g_avr);
+	servo_init(g_avr, (size_t)trace);
+	twi_fix_init(g_avr);
+	mpu_init(g_avr);
+	if (uart_init(g_avr, pty_link) != 0)
+		return 1;
+	ram_paint(g_avr);
+	core_reset = g_avr->reset;
+	g_avr->reset = reset_hook;
+
+	signal(SIGPIPE, SIG_IGN);
+	signal(SIGINT, on_signal);
+	signal(SIGTERM, on_signal);
+	signal(SIGHUP, on_signal);
+
+	control_event("pty %s", uart_pty_name());
+	control_event("ready elf=%s f_hz=%u speed=%g heap_start=0x%04x ramend=0x%04x", elf, RIG_F_HZ,
+			g_speed_target, g_heap_start, g_avr->ramend);
+
+	start_wall = win_wall = wall_us();
+	start_sim = win_sim = clock_us();
+	reanchor();
+	uint64_t timeout_us = (uint64_t)(timeout_s * 1e6), sim_limit_us = (uint64_t)(sim_limit_s * 1e6);
+	int status = 0;
+
+	for (;;) {
+		if (!halted && pacing_ahead_us() <= 0) {
+			/* NOTE: hot loop, one iteration per instruction: only cheap checks here */
+			avr_cycle_count_t end = g_avr->cycle + SLICE_CYCLES;
+			while (g_avr->cycle < end) {
+				int st = avr_run(g_avr);
+				if (g_mpu_stuck_pending)
+					mpu_after_run();
+				if (reset_seen) {
+					after_reset();
+					end = g_avr->cycle + SLICE_CYCLES;   /* the reset zeroed avr->cycle */
+				} else if (g_avr->pc == 0) {
+					/* a jump to the reset vector without a reset (a corrupted return address, a
+					 * null function pointer): the firmware restarts with MCUSR = 0, as on the chip */
+					control_event("reset cause=jump0 t_us=%llu", (unsigned long long)clock_us());
+					fprintf(stderr, "crawler-rig: RESTART by a jump to address 0 at t_us=%llu\n",
+							(unsigned long long)clock_us());
+				}
+				if (st == cpu_Done || st == cpu_Crashed) {
+					halted = 1;
+					const char *why = st == cpu_Done ? "done" : "crashed";
+					control_event("crash t_us=%llu pc=0x%05x reason=%s", (unsigned long long)clock_us(),
+							g_avr->pc, why);
+					fprintf(stderr, "crawler-rig: CRASH (%s) at t_us=%llu pc=0x%05x: AVR stopped until 'reset'\n",
+							why, (unsigned long long)clock_us(), g_avr->pc);
+					break;
+				}
+			}
+		}
+		uart_service();
+		if (control_service())
+			break;
+		if (reset_seen)
+			after_reset();
+		measure();
+		if (got_signal) {
+			rig_log("signal %d, exiting", (int)got_signal);
+			break;
+		}
+		if (g_control_eof) {
+			rig_log("control input closed, exiting");
+			break;
+		}
+		uint64_t wnow = wall_us();
+		if (timeout_us && wnow - start_wall >= timeout_us) {
+			rig_log("wall-clock timeout (%g s), exiting", timeout_s);
+			control_event("timeout t_us=%llu", (unsigned long long)clock_us());
+			status = 3;
+			break;
+		}
+		if (sim_limit_us && clock_us() - start_sim >= sim_limit_us) {
+			control_event("limit t_us=%llu", (unsigned long long)clock_us());
+			break;
+		}
+		if (halted) {
+			wait_fds(50000);
+			reanchor();
+			continue;
+		}
+		double ahead = pacing_ahead_us();
+		if (ahead > 0)
+			wait_fds((uint64_t)ahead);
+		else if (ahead < -MAX_LAG_US)
+			reanchor();
+	}
+	uart_service();
+	control_close();
+	uart_close();
+	return status;
+}

@@ -1,0 +1,180 @@
+/* mpu6050.c: an MPU-6050 on the AVR's TWI at 0x68 (8-bit 0xD0/0xD1), the register behaviour that matters:
+ * asleep at reset (PWR_MGMT_1 = 0x40), WHO_AM_I = 0x68, register pointer with auto-increment, big-endian data
+ * registers 0x3B..0x48 that freeze while asleep, DEVICE_RESET. Faults: absent (no ACK), stuck (holds the bus). */
+#include "rig.h"
+#include <avr_twi.h>
+#include <sim_cycle_timers.h>
+#include <stdio.h>
+#include <string.h>
+
+#define MPU_ADDR7 0x68
+#define REG_DATA 0x3B
+#define REG_DATA_END 0x48
+#define REG_PWR_MGMT_1 0x6B
+#define REG_WHO_AM_I 0x75
+#define PWR_SLEEP 0x40
+#define PWR_RESET 0x80
+
+int g_fault_imu_absent, g_fault_imu_stuck;
+
+static avr_t *avr;
+static avr_irq_t *irq;           /* [0] = to the AVR (TWI input), [1] = from the AVR (TWI output) */
+static avr_io_t *twi_io;         /* the AVR's TWI module: param of its state timers */
+static uint8_t reg[128];
+static uint8_t live[14];         /* values set over the control channel (0x3B..0x48) */
+static uint8_t frozen[14];       /* what the data registers show while asleep */
+static int selected, first_write;
+int g_mpu_stuck_pending;
+static uint8_t ptr, sla;
+static uint32_t n_reads, n_writes, n_nacks;
+
+static int asleep(void)
+{
+	return (reg[REG_PWR_MGMT_1] & PWR_SLEEP) != 0;
+}
+
+static void regs_reset(void)
+{
+	memset(reg, 0, sizeof reg);
+	memset(frozen, 0, sizeof frozen);
+	reg[REG_PWR_MGMT_1] = PWR_SLEEP;
+	reg[REG_WHO_AM_I] = 0x68;
+}
+
+static uint8_t reg_read(uint8_t r)
+{
+	r &= 0x7F;
+	if (r >= REG_DATA && r <= REG_DATA_END)
+		return asleep() ? frozen[r - REG_DATA] : live[r - REG_DATA];
+	return reg[r];
+}
+
+static void reg_write(uint8_t r, uint8_t v)
+{
+	r &= 0x7F;
+	if (r == REG_WHO_AM_I || (r >= REG_DATA && r <= REG_DATA_END))
+		return;                     /* read-only */
+	if (r == REG_PWR_MGMT_1) {
+		if (v & PWR_RESET) {
+			regs_reset();           /* DEVICE_RESET: defaults, bit clears itself */
+			return;
+		}
+		if (!asleep() && (v & PWR_SLEEP))
+			memcpy(frozen, live, sizeof frozen);
+	}
+	reg[r] = v;
+}
+
+static void reply(uint8_t msg, uint8_t data)
+{
+	avr_raise_irq(irq + TWI_IRQ_INPUT, avr_twi_irq_msg(msg, sla, data));
+}
+
+static void twi_in(avr_irq_t *i, uint32_t value, void *param)
+{
+	(void)i; (void)param;
+	avr_twi_msg_irq_t m;
+	m.u.v = value;
+
+	if (m.u.twi.msg & TWI_COND_STOP)
+		selected = 0;
+	if (m.u.twi.msg & TWI_COND_START) {
+		selected = 0;
+		if ((m.u.twi.addr >> 1) == MPU_ADDR7) {
+			if (g_fault_imu_absent) {
+				n_nacks++;          /* no ACK: the master sees SLA NACK */
+				return;
+			}
+			selected = 1;
+			sla = m.u.twi.addr;
+			first_write = 1;    /* the register pointer survives a repeated START */
+			reply(TWI_COND_ACK, 1);
+		}
+		return;
+	}
+	if (!selected)
+		return;
+	if (m.u.twi.msg & (TWI_COND_WRITE | TWI_COND_READ)) {
+		if (g_fault_imu_stuck) {
+			/* holding SCL: the byte never completes (see mpu_after_run) */
+			g_mpu_stuck_pending = 1;
+			return;
+		}
+	}
+	if (m.u.twi.msg & TWI_COND_WRITE) {
+		reply(TWI_COND_ACK, 1);
+		if (first_write)
+			ptr = m.u.twi.data & 0x7F;
+		else
+			reg_write(ptr++, m.u.twi.data);
+		first_write = 0;
+		n_writes++;
+		ptr &= 0x7F;
+	}
+	if (m.u.twi.msg & TWI_COND_READ) {
+		reply(TWI_COND_READ, reg_read(ptr++));
+		ptr &= 0x7F;
+		n_reads++;
+	}
+}
+
+void mpu_after_run(void)
+{
+	/* simavr's TWI schedules TWINT through a cycle timer right after our callback returned;
+	 * a slave that holds the bus means that interrupt never comes, so drop that timer. */
+	if (!g_mpu_stuck_pending || !twi_io)
+		return;
+	g_mpu_stuck_pending = 0;
+	for (avr_cycle_timer_slot_p t = avr->cycle_timers.timer; t;) {
+		avr_cycle_timer_slot_p next = t->next;
+		if (t->param == (void *)twi_io) {
+			avr_cycle_timer_cancel(avr, t->timer, t->param);
+			next = avr->cycle_timers.timer;    /* list changed: rescan */
+		}
+		t = next;
+	}
+}
+
+void mpu_init(avr_t *a)
+{
+	static const char *names[2] = {"8>mpu.in", "32<mpu.out"};
+	avr = a;
+	irq = avr_alloc_irq(&avr->irq_pool, 0, 2, names);
+	avr_irq_register_notify(irq + TWI_IRQ_OUTPUT, twi_in, NULL);
+	avr_connect_irq(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), irq + TWI_IRQ_OUTPUT);
+	avr_connect_irq(irq + TWI_IRQ_INPUT, avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT));
+	for (avr_io_t *io = avr->io_port; io; io = io->next)
+		if (io->kind && strcmp(io->kind, "twi") == 0)
+			twi_io = io;
+	regs_reset();
+}
+
+void mpu_reset(void)
+{
+	/* the AVR reset does not power-cycle the sensor: registers stay, the bus transfer ends */
+	selected = 0;
+	g_mpu_stuck_pending = 0;
+}
+
+void mpu_set_raw(const int16_t v[7])
+{
+	/* v in command order ax ay az gx gy gz temp; registers hold accel, temp, gyro */
+	static const int slot[7] = {0, 1, 2, 4, 5, 6, 3};
+	for (int i = 0; i < 7; i++) {
+		live[2 * slot[i]] = (uint8_t)((uint16_t)v[i] >> 8);
+		live[2 * slot[i] + 1] = (uint8_t)((uint16_t)v[i] & 0xFF);
+	}
+}
+
+static int16_t be16(const uint8_t *b)
+{
+	return (int16_t)(((uint16_t)b[0] << 8) | b[1]);
+}
+
+void mpu_report(char *buf, size_t n)
+{
+	snprintf(buf, n, "ok imu ax=%d ay=%d az=%d gx=%d gy=%d gz=%d temp=%d pwr_mgmt_1=0x%02x asleep=%d "
+			"reads=%u writes=%u nacks=%u",
+			be16(live), be16(live + 2), be16(live + 4), be16(live + 8), be16(live + 10), be16(live + 12),
+			be16(live + 6), reg[REG_PWR_MGMT_1], asleep(), n_reads, n_writes, n_nacks);
+}

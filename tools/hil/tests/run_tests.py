@@ -1,0 +1,360 @@
+#!/usr/bin/env python3
+"""The rig's own tests: build/hil/crawler-rig against the AVR test programs in tests/avr/.
+
+Run by `make -C tools/hil check` (or directly: run_tests.py --rig PATH --programs DIR [unittest args]).
+Each test starts the rig free-running (--speed 0) with a wall-clock limit, so nothing can hang.
+"""
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import unittest
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from rigclient import Rig, RigError  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.abspath(os.path.join(HERE, "..", "..", ".."))
+RIG = os.path.join(ROOT, "build", "hil", "crawler-rig")
+PROGRAMS = os.path.join(ROOT, "build", "hil", "tests")
+SOUND_MPS = 343.0
+
+
+def program(name):
+    return os.path.join(PROGRAMS, name + ".elf")
+
+
+def start(name, *args):
+    return Rig(RIG, program(name), "--speed", "0", *args, timeout=30)
+
+
+def echo_us(answer):
+    """'echo us=2401 …' -> 2401; 'none' -> None."""
+    if answer == "none":
+        return None
+    assert answer.startswith("echo us="), answer
+    return int(Rig.fields(answer)["us"])
+
+
+def round_trip_us(mm):
+    return 2.0 * mm / SOUND_MPS * 1000.0
+
+
+class Control(unittest.TestCase):
+    def test_replies_and_errors(self):
+        with start("probe") as r:
+            self.assertEqual(r.cmd("ping"), "ok pong")
+            t1 = int(r.fields(r.cmd("time"))["t_us"])
+            t2 = int(r.fields(r.cmd("time"))["t_us"])
+            self.assertGreaterEqual(t2, t1)
+            for bad, reason in [("bogus", "syntax"), ("range 4 100", "range"), ("range 0 -1", "range"),
+                                ("range 0 12x", "range"), ("range 0", "syntax"), ("noise 0 -2", "range"),
+                                ("imu 1 2 3", "syntax"), ("imu 1 2 3 4 5 6 40000", "range"),
+                                ("fault nosuch on", "range"), ("fault imu_stuck maybe", "range"),
+                                ("speed -1", "range"), ("eeprom 1024", "range"), ("eeprom_write 0 abc", "range"),
+                                ("servo trace since x", "range"), ("seed -5", "range"), ("", "syntax")]:
+                rep = r.raw(bad)
+                self.assertTrue(rep.startswith("err " + reason), (bad, rep))
+            self.assertTrue(r.raw("x" * 300).startswith("err syntax line longer"))
+            self.assertEqual(r.cmd("ping"), "ok pong")       # nothing lost after bad input
+            self.assertEqual(r.cmd("ranges 1 2 3 none"), "ok ranges 1,2,3,none")
+            r.cmd("noise 2 1.5")
+            self.assertEqual(r.cmd("ranges"), "ok ranges 1,2,3,none noise=0,0,1.5,0")
+            self.assertEqual(r.cmd("fault"), "ok fault inh_float=off servo_unpowered=off imu_absent=off imu_stuck=off")
+            self.assertEqual(r.cmd("quit"), "ok bye")
+            self.assertEqual(r.proc.wait(5), 0)
+
+    def test_stdin_eof_ends_the_rig(self):
+        r = start("probe")
+        r.proc.stdin.close()
+        self.assertEqual(r.proc.wait(5), 0)
+        r.close()
+
+    def test_wall_timeout(self):
+        r = Rig(RIG, program("probe"), "--speed", "1", timeout=0.5)
+        self.assertEqual(r.proc.wait(5), 3)
+        r.close()
+
+    def test_sim_limit(self):
+        r = start("probe", "--sim-limit", "0.2")
+        t = int(Rig.fields(r.wait_event("limit"))["t_us"])
+        self.assertTrue(200000 <= t <= 202000, t)
+        self.assertEqual(r.proc.wait(5), 0)
+        r.close()
+
+    def test_bad_arguments(self):
+        big = tempfile.NamedTemporaryFile(suffix=".bin", delete=False)
+        big.write(bytes(1025))
+        big.close()
+        self.addCleanup(os.unlink, big.name)
+        for args in (["/nonexistent.elf"], ["--speed", "fast", program("probe")],
+                     ["--eeprom-byte", "2000=1", program("probe")], ["--eeprom-hex", "abc", program("probe")],
+                     ["--nosuch", program("probe")], [os.path.join(HERE, "run_tests.py")],
+                     ["--eeprom", big.name, program("probe")], ["--eeprom", "/nonexistent.bin", program("probe")],
+                     ["--trace", "0", program("probe")], ["--speed"], [program("probe"), program("probe")]):
+            p = subprocess.run([RIG, *args], stdin=subprocess.DEVNULL, capture_output=True, timeout=10)
+            self.assertEqual(p.returncode, 1, args)
+            self.assertIn(b"crawler-rig", p.stderr, args)
+
+    def test_unix_socket(self):
+        with tempfile.TemporaryDirectory() as d:
+            path = os.path.join(d, "rig.sock")
+            p = subprocess.Popen([RIG, "--speed", "0", "--timeout", "20", "--control", path, program("probe")],
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            try:
+                for _ in range(100):
+                    if os.path.exists(path):
+                        break
+                    time.sleep(0.05)
+                for _ in range(2):       # a client may leave and the next one is served
+                    s = socket.socket(socket.AF_UNIX)
+                    s.settimeout(5)
+                    s.connect(path)
+                    f = s.makefile("rw")
+                    self.assertTrue(f.readline().startswith("event pty /dev/pts/"))
+                    self.assertTrue(f.readline().startswith("event ready "))
+                    f.write("ping\n")
+                    f.flush()
+                    self.assertEqual(f.readline().strip(), "ok pong")
+                    f.close()
+                    s.close()
+                s = socket.socket(socket.AF_UNIX)
+                s.settimeout(5)
+                s.connect(path)
+                f = s.makefile("rw")
+                f.readline(), f.readline()
+                f.write("quit\n")
+                f.flush()
+                self.assertEqual(f.readline().strip(), "ok bye")
+                f.close()
+                s.close()
+                self.assertEqual(p.wait(5), 0)
+                self.assertFalse(os.path.exists(path))
+            finally:
+                if p.poll() is None:
+                    p.kill()
+                p.wait(5)
+                p.stderr.close()
+
+
+class Uart(unittest.TestCase):
+    def test_both_directions_and_xoff(self):
+        with start("probe") as r:
+            self.assertEqual(r.pty_line(), "probe")
+            self.assertEqual(r.ask("d"), "echo later")
+            data = bytes(range(32, 127)) * 4          # 380 bytes: far more than the 64-entry RX FIFO
+            r.write_pty(data)
+            self.assertEqual(r.read_pty(len(data)), data)
+            u = r.fields(r.cmd("uart"))
+            self.assertEqual(u["baud"], "250000")
+            self.assertEqual(u["dropped"], "0")
+            self.assertGreater(int(u["xoffs"]), 0)           # the FIFO did fill, and nothing was lost
+            self.assertGreaterEqual(int(u["rx"]), len(data) + 1)
+
+    def test_pty_link(self):
+        with tempfile.TemporaryDirectory() as d:
+            link = os.path.join(d, "ttyATH0")
+            with start("probe", "--pty-link", link) as r:
+                self.assertEqual(os.path.realpath(link), os.path.realpath(r.pty_path))
+            self.assertFalse(os.path.lexists(link))
+
+
+class Eeprom(unittest.TestCase):
+    def test_preloads(self):
+        with tempfile.NamedTemporaryFile(suffix=".bin", delete=False) as f:
+            f.write(bytes([0x11, 0x22]))
+        try:
+            with start("probe", "--eeprom", f.name, "--eeprom-hex", "33", "--eeprom-byte", "3=0x44") as r:
+                r.pty_line()
+                self.assertEqual(r.ask("e"), "eeprom 3322ff44")
+                self.assertEqual(r.cmd("eeprom 0 4"), "ok eeprom addr=0x000 3322ff44")
+                r.cmd("eeprom_write 2 a5")
+                self.assertEqual(r.ask("e"), "eeprom 3322a544")
+        finally:
+            os.unlink(f.name)
+
+
+class Sonar(unittest.TestCase):
+    def test_ranges_no_target_and_icp(self):
+        with start("probe") as r:
+            r.pty_line()
+            r.cmd("ranges 412 none 1200 37")
+            for s, mm in [(0, 412), (2, 1200), (3, 37)]:
+                a = r.ask(str(s))
+                self.assertAlmostEqual(echo_us(a), round_trip_us(mm), delta=3, msg=a)
+                f = r.fields(a)
+                self.assertEqual(f["icp"], "1")                        # Timer1 input capture saw both edges
+                self.assertAlmostEqual(int(f["icr_fall"]) / 2, round_trip_us(mm), delta=2)
+                self.assertAlmostEqual(int(f["rise_ticks"]) / 2, 400, delta=3)   # default start delay
+            self.assertAlmostEqual(echo_us(r.ask("1")), 38000, delta=3)       # nothing in range
+            self.assertEqual(r.cmd("sonar").split()[1], "pings=1,1,1,1")
+
+    def test_short_and_busy_triggers(self):
+        with start("probe") as r:
+            r.pty_line()
+            r.cmd("range 0 500")
+            self.assertEqual(r.ask("t"), "none")                 # 5 us trigger: no ping
+            self.assertAlmostEqual(echo_us(r.ask("b")), round_trip_us(500), delta=3)
+            f = r.fields(r.cmd("sonar"))
+            self.assertEqual((f["short"], f["busy"], f["pings"]), ("1", "1", "1,0,0,0"))
+
+    def test_inhibit_floating(self):
+        with start("probe") as r:
+            r.pty_line()
+            r.cmd("ranges 300 300 300 300")
+            r.cmd("fault inh_float on")
+            self.assertEqual(r.ask("0"), "none")
+            self.assertIn("trig_mux=float echo_mux=float", r.cmd("mux"))
+            r.cmd("fault inh_float off")
+            self.assertIsNotNone(echo_us(r.ask("0")))
+            self.assertIn("trig_mux=on echo_mux=on", r.cmd("mux"))
+            self.assertEqual(r.ask("f"), "none")                 # the firmware left INH as a bare input
+            self.assertIn("trig_inh=float echo_inh=float", r.cmd("mux"))
+
+    def test_noise_is_seeded(self):
+        def readings(seed):
+            with start("probe", "--seed", str(seed)) as r:
+                r.pty_line()
+                r.cmd("range 0 1000")
+                r.cmd("noise 0 20")
+                return [echo_us(r.ask("0")) for _ in range(8)]
+        a, b, c = readings(7), readings(7), readings(8)
+        self.assertEqual(a, b)
+        self.assertNotEqual(a, c)
+        self.assertGreater(len(set(a)), 4)
+        mean_mm = sum(a) / len(a) * SOUND_MPS / 2000.0
+        self.assertAlmostEqual(mean_mm, 1000, delta=30)
+
+    def test_parameters(self):
+        with start("probe") as r:
+            r.pty_line()
+            r.cmd("range 0 686")
+            r.cmd("sound 686")
+            r.cmd("echo_delay 1000")
+            f = r.fields(r.ask("0"))
+            self.assertAlmostEqual(int(f["us"]), 2000, delta=3)
+            self.assertAlmostEqual(int(f["rise_ticks"]) / 2, 1000, delta=3)
+
+
+class Imu(unittest.TestCase):
+    def test_registers_and_faults(self):
+        with start("probe") as r:
+            r.pty_line()
+            r.cmd("imu 100 -200 16384 1 2 3 -500")
+            self.assertEqual(r.ask("i"), "imu who=68 pwr=40 asleep=" + "00" * 14 +
+                             " data=0064ff384000fe0c000100020003")
+            self.assertIn("asleep=0", r.cmd("imu"))
+            r.cmd("fault imu_absent on")
+            self.assertTrue(r.ask("i").startswith("imu nack"))
+            r.cmd("fault imu_absent off")
+            r.cmd("fault imu_stuck on")
+            self.assertTrue(r.ask("i").startswith("imu timeout"))
+            r.cmd("fault imu_stuck off")
+            self.assertTrue(r.ask("i").startswith("imu who=68 pwr=01 "))   # the bus recovers
+
+
+class Servo(unittest.TestCase):
+    def test_trace(self):
+        with start("servo_pulses") as r:
+            r.pty_line()
+            while int(r.fields(r.cmd("time"))["t_us"]) < 300000:
+                time.sleep(0.02)
+            first = r.cmd("servo trace")
+            pulses = first.split()[6:]
+            self.assertGreater(len(pulses), 40)
+            widths = {0: 1500, 1: 1200, 2: 1800, 3: 2600}
+            for p in pulses:
+                ch, t, w, per, fl = p.split(",")
+                self.assertEqual(int(w), widths[int(ch)], p)
+                self.assertIn(int(per), (0, 20000, 20001), p)
+                self.assertEqual(fl, "pH" if ch == "3" else "p", p)
+            seen = [int(p.split(",")[1]) for p in pulses]
+            nxt = r.fields(first)["next"]
+            self.assertEqual(int(nxt), seen[-1])
+            r.cmd("fault servo_unpowered on")
+            time.sleep(0.1)
+            more = r.cmd("servo trace since " + nxt)
+            later = more.split()[6:]
+            self.assertTrue(later)
+            ts = [int(p.split(",")[1]) for p in later]
+            self.assertGreater(ts[0], seen[-1])            # incremental: nothing twice
+            self.assertLess(ts[0] - seen[-1], 20100)       # and nothing skipped
+            self.assertEqual(ts, sorted(ts))
+            self.assertTrue(later[-1].split(",")[4].startswith("u"))
+            self.assertEqual(r.fields(more)["lost"], "0")
+            self.assertIn(" 2:1800:", r.cmd("servo"))
+
+    def test_ring_overflow_reports_a_gap(self):
+        with start("servo_pulses", "--trace", "16") as r:
+            r.pty_line()
+            while int(r.fields(r.cmd("time"))["t_us"]) < 300000:
+                time.sleep(0.02)
+            rep = r.cmd("servo trace since 0")
+            self.assertEqual(r.fields(rep)["lost"], "1")
+            self.assertEqual(r.fields(rep)["n"], "16")
+
+
+class Cpu(unittest.TestCase):
+    def test_stack_watchdog_crash_reset(self):
+        with start("probe") as r:
+            self.assertEqual(r.pty_line(), "probe")
+            self.assertEqual(r.ask("m"), "mcusr 01")           # power-on reset
+            f0 = int(r.fields(r.cmd("stack"))["free"])
+            self.assertEqual(r.ask("s"), "stack 210 done")
+            f1 = int(r.fields(r.cmd("stack"))["free"])
+            self.assertGreater(f0 - f1, 400)                   # 21 frames of >20 bytes
+            self.assertEqual(r.ask("w"), "wdt")
+            self.assertEqual(r.pty_line(), "probe")
+            self.assertIn("cause=watchdog", r.wait_event("reset"))
+            self.assertEqual(r.ask("m"), "mcusr 08")           # WDRF
+            self.assertEqual(r.ask("W"), "wdt irq")            # interrupt-and-reset mode, as the firmware uses
+            self.assertEqual(r.pty_line(), "probe")
+            self.assertIn("cause=watchdog", r.wait_event("reset"))
+            self.assertEqual(r.ask("n"), "wdt irqs 1")         # first timeout interrupts, the second resets
+            self.assertGreater(int(r.fields(r.cmd("stack"))["free"]), f1)   # repainted at the reset
+            self.assertEqual(r.ask("j"), "jump")
+            self.assertEqual(r.pty_line(), "probe")
+            self.assertIn("cause=jump0", r.wait_event("reset"))
+            self.assertEqual(r.ask("m"), "mcusr 00")
+            self.assertEqual(r.ask("c"), "sleep")
+            self.assertIn("reason=done", r.wait_event("crash"))
+            t1 = r.cmd("time")
+            time.sleep(0.1)
+            self.assertEqual(r.cmd("time"), t1)                # the core stays stopped
+            r.cmd("reset")
+            self.assertIn("cause=command", r.wait_event("reset"))
+            self.assertEqual(r.pty_line(), "probe")
+
+
+class Speed(unittest.TestCase):
+    def test_ratio_reported(self):
+        with start("servo_pulses") as r:
+            time.sleep(0.3)
+            f = r.fields(r.cmd("speed"))
+            self.assertEqual(f["target"], "0")
+            self.assertGreater(float(f["total_ratio"]), 0)
+            r.cmd("speed 1")
+            self.assertEqual(r.fields(r.cmd("speed"))["target"], "1")
+
+    def test_paced_never_runs_ahead(self):
+        with Rig(RIG, program("servo_pulses"), "--speed", "1", timeout=20) as r:
+            time.sleep(0.5)
+            f = r.fields(r.cmd("speed"))
+            self.assertLessEqual(int(f["sim_us"]), int(f["wall_us"]) + 20000)
+
+
+def main():
+    global RIG, PROGRAMS
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rig", default=RIG)
+    ap.add_argument("--programs", default=PROGRAMS)
+    args, rest = ap.parse_known_args()
+    RIG, PROGRAMS = args.rig, args.programs
+    unittest.main(argv=[sys.argv[0], *rest], verbosity=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+# SCons build script of the offline AVR platform (stands in for platformio/atmelavr's builder).
+# Toolchain: Debian's gcc-avr 5.4 / avr-libc / avrdude on PATH. Flags follow the Arduino IDE's
+# platform.txt for the Yún (-Os, section GC, LTO), so the ELF matches what the IDE would build.
+from os.path import join
+
+from SCons.Script import (AlwaysBuild, Builder, COMMAND_LINE_TARGETS, Default,
+                          DefaultEnvironment)
+
+env = DefaultEnvironment()
+board = env.BoardConfig()
+
+env.Replace(
+    AR="avr-gcc-ar", AS="avr-gcc", CC="avr-gcc", CXX="avr-g++", GDB="avr-gdb",
+    OBJCOPY="avr-objcopy", RANLIB="avr-gcc-ranlib", SIZETOOL="avr-size",
+    ARFLAGS=["rc"],
+    PROGNAME="firmware",
+    PROGSUFFIX=".elf",
+    # checkprogsize: flash = .text + .data, RAM = .data + .bss + .noinit (avr-size -A sections)
+    SIZEPROGREGEXP=r"^(?:\.text|\.data|\.bootloader)\s+(\d+).*",
+    SIZEDATAREGEXP=r"^(?:\.data|\.bss|\.noinit)\s+(\d+).*",
+    SIZECHECKCMD="$SIZETOOL -A -d $SOURCES",
+    SIZEPRINTCMD="$SIZETOOL -A -d $SOURCES",
+    UPLOADER="avrdude",
+)
+
+mcu = board.get("build.mcu")
+env.Append(
+    ASFLAGS=["-x", "assembler-with-cpp", "-flto", "-mmcu=" + mcu],
+    CCFLAGS=["-Os", "-g", "-mmcu=" + mcu, "-ffunction-sections", "-fdata-sections", "-flto", "-MMD"],
+    CFLAGS=["-std=gnu11", "-fno-fat-lto-objects"],
+    CXXFLAGS=["-std=gnu++11", "-fno-exceptions", "-fno-threadsafe-statics", "-fpermissive",
+              "-Wno-error=narrowing"],
+    CPPDEFINES=[("F_CPU", "$BOARD_F_CPU")],
+    LINKFLAGS=["-Os", "-g", "-mmcu=" + mcu, "-flto", "-fuse-linker-plugin", "-Wl,--gc-sections"],
+    LIBS=["m"],
+    BUILDERS=dict(
+        ElfToHex=Builder(
+            action=env.VerboseAction("$OBJCOPY -O ihex -R .eeprom $SOURCES $TARGET", "Building $TARGET"),
+            suffix=".hex"),
+        ElfToEep=Builder(
+            action=env.VerboseAction(
+                "$OBJCOPY -O ihex -j .eeprom --set-section-flags=.eeprom=alloc,load "
+                "--no-change-warnings --change-section-lma .eeprom=0 $SOURCES $TARGET",
+                "Building $TARGET"),
+            suffix=".eep"),
+    ),
+)
+
+if "nobuild" in COMMAND_LINE_TARGETS:
+    target_elf = join("$BUILD_DIR", "${PROGNAME}.elf")
+    target_hex = join("$BUILD_DIR", "${PROGNAME}.hex")
+else:
+    target_elf = env.BuildProgram()
+    target_hex = env.ElfToHex(join("$BUILD_DIR", "${PROGNAME}"), target_elf)
+    env.ElfToEep(join("$BUILD_DIR", "${PROGNAME}"), target_elf)
+    env.Depends(target_hex, "checkprogsize")
+
+AlwaysBuild(env.Alias("nobuild", target_hex))
+target_buildprog = env.Alias("buildprog", target_hex, target_hex)
+
+target_size = env.Alias("size", target_elf, env.VerboseAction("$SIZEPRINTCMD", "Calculating size $SOURCE"))
+AlwaysBuild(target_size)
+
+# Upload: the Yún's Caterina bootloader (avr109) is entered by opening the USB port at 1200 baud.
+env.Replace(
+    UPLOADERFLAGS=["-p", mcu, "-c", board.get("upload.protocol", "avr109"), "-P", '"$UPLOAD_PORT"',
+                   "-b", "$UPLOAD_SPEED", "-D"],
+    UPLOADCMD="$UPLOADER $UPLOADERFLAGS -U flash:w:$SOURCES:i",
+    UPLOAD_SPEED=board.get("upload.speed", 57600),
+)
+
+
+def before_upload(target, source, env):  # pylint: disable=unused-argument
+    env.AutodetectUploadPort()
+    env.TouchSerialPort("$UPLOAD_PORT", 1200)
+    if board.get("upload.wait_for_upload_port", False):
+        env.Replace(UPLOAD_PORT=env.WaitForNewSerialPort(env.get("UPLOAD_PORT")))
+
+
+upload = env.Alias("upload", target_hex, [env.VerboseAction(before_upload, "Looking for upload port..."),
+                                          env.VerboseAction("$UPLOADCMD", "Uploading $SOURCE")])
+AlwaysBuild(upload)
+
+Default([target_buildprog, target_size])

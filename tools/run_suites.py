@@ -1,0 +1,139 @@
+#!/usr/bin/env python3
+"""Run the project's test suites in order and print one summary line per suite (called by `make test`).
+
+    tools/run_suites.py [SUITE ...]     suites: native, build, host, rig, hil (default: all, in that order)
+
+Every suite runs even if an earlier one failed, so one run shows everything that is wrong. Each suite's own
+output streams through; the summary at the end says how many tests each ran. The exit status is non-zero if
+any suite failed.
+"""
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+VENV_BIN = ROOT / ".venv" / "bin"
+ENV = dict(os.environ,
+           PLATFORMIO_CORE_DIR=str(ROOT / ".platformio"),
+           PLATFORMIO_SETTING_ENABLE_TELEMETRY="No",
+           PLATFORMIO_SETTING_CHECK_PLATFORMIO_INTERVAL="3650",
+           PYTHONUNBUFFERED="1")
+
+
+def offline():
+    """Prefix that runs a command with no network at all (a fresh network namespace), where we may make one.
+
+    PlatformIO must never need its registry; running it cut off proves that on every `make test`.
+    """
+    probe = subprocess.run(["unshare", "-n", "true"], capture_output=True)
+    return ["unshare", "-n"] if probe.returncode == 0 else []
+
+
+OFFLINE = offline()
+
+
+def run(cmd):
+    """Run cmd in the repository root, stream its output, return (exit code, full output)."""
+    print("$ " + " ".join(cmd), flush=True)
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    for line in proc.stdout:
+        sys.stdout.write(line)
+        lines.append(line)
+    return proc.wait(), "".join(lines)
+
+
+def count(pattern, text):
+    found = re.findall(pattern, text)
+    return int(found[-1]) if found else 0
+
+
+def pio_counts(text):
+    # "==== 42 test cases: 41 succeeded, 1 failed in 00:00:05 ===="
+    m = re.findall(r"(\d+) test cases: (.*?) in ", text)
+    if not m:
+        return 0, 0
+    total, detail = m[-1]
+    failed = count(r"(\d+) failed", detail) + count(r"(\d+) errored", detail)
+    return int(total) - failed, failed
+
+
+def pytest_counts(text):
+    tail = text.strip().splitlines()[-1] if text.strip() else ""
+    return (count(r"(\d+) passed", tail),
+            count(r"(\d+) failed", tail) + count(r"(\d+) error", tail))
+
+
+def suite_native():
+    rc, out = run(OFFLINE + [str(VENV_BIN / "pio"), "test", "-e", "native"])
+    passed, failed = pio_counts(out)
+    return rc, passed, failed, "GoogleTest cases, ASan+UBSan (pio test -e native" + (", no network)" if OFFLINE else ")")
+
+
+def suite_build():
+    rc, out = run(OFFLINE + [str(VENV_BIN / "pio"), "run", "-e", "yun_debian"])
+    if rc != 0:
+        return rc, 0, 1, "firmware build failed"
+    rc, out = run([sys.executable, str(ROOT / "tools" / "firmware_size.py")])
+    sizes = "; ".join(line.split(":", 1)[0].replace("firmware ", "").strip() + " " +
+                      line.split(":", 1)[1].split("(")[0].strip()
+                      for line in out.splitlines() if line.startswith("firmware "))
+    where = ", no network" if OFFLINE else ""
+    return rc, int(rc == 0), int(rc != 0), f"yun_debian build{where} + size budget ({sizes})"
+
+
+def pytest_suite(path, what):
+    files = list((ROOT / path).glob("**/test_*.py"))
+    if not files:
+        return 0, 0, 0, f"{what}: no test files yet"
+    rc, out = run([str(VENV_BIN / "pytest"), "-q", "-p", "no:cacheprovider", path])
+    passed, failed = pytest_counts(out)
+    if rc == 5:  # pytest: no tests collected
+        return 1, 0, 1, f"{what}: no tests collected"
+    return rc, passed, failed, what
+
+
+def suite_host():
+    return pytest_suite("tests/host", "host SDK, SLAM and GUI tests (pytest)")
+
+
+def suite_rig():
+    # The rig's own tests (unittest): its parts against small AVR programs, before the twin uses it.
+    rc, out = run(["make", "-s", "-C", str(ROOT / "tools" / "hil"), "check"])
+    ran = count(r"Ran (\d+) tests?", out)
+    failed = count(r"failures=(\d+)", out) + count(r"errors=(\d+)", out)
+    return rc, ran - failed, failed, "simavr rig parts: muxes, sonars, servos, IMU, UART, EEPROM (unittest)"
+
+
+def suite_hil():
+    return pytest_suite("tests/hil", "twin / hardware-in-the-loop tests on the real ELF (pytest, simavr)")
+
+
+SUITES = {"native": suite_native, "build": suite_build, "host": suite_host, "rig": suite_rig, "hil": suite_hil}
+
+
+def main(argv):
+    names = argv or list(SUITES)
+    results = []
+    for name in names:
+        print(f"\n===== suite {name} =====", flush=True)
+        t0 = time.monotonic()
+        rc, passed, failed, what = SUITES[name]()
+        if rc != 0 and failed == 0:
+            failed = 1  # a suite that failed without counting a failure still failed
+        results.append((name, rc, passed, failed, what, time.monotonic() - t0))
+    print("\n===== summary =====")
+    for name, rc, passed, failed, what, secs in results:
+        status = "ok  " if rc == 0 else "FAIL"
+        print(f"{status} {name:7s} {passed:5d} passed {failed:3d} failed {secs:7.1f} s  {what}")
+    total_passed = sum(r[2] for r in results)
+    total_failed = sum(r[3] for r in results)
+    print(f"total: {total_passed} passed, {total_failed} failed")
+    return 0 if all(r[1] == 0 for r in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
