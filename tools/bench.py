@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """`make bench`: the project's benchmarks in one table, and out/bench.json.
 
-Figures are measured here and now; ratios are taken within this one run (the machines are noisy).
+Figures are measured here and now; ratios are taken within this one run (the machines are noisy):
+firmware size against its budget, SLAM throughput against the numpy reference, twin speed and REST round trips.
 """
 import json
 import subprocess
@@ -15,17 +16,36 @@ OUT = ROOT / "out" / "bench.json"
 def firmware_size():
     rows = json.loads(subprocess.run([sys.executable, str(ROOT / "tools" / "firmware_size.py"), "--json"],
                                      check=True, capture_output=True, text=True).stdout)
-    return [(f"firmware {r['what']}", f"{r['bytes']} B", f"goal {r['goal']} B, limit {r['limit']} B") for r in rows], rows
+    return [(f"firmware {r['what']}", f"{r['bytes']} B", f"goal {r['goal']} B, limit {r['limit']} B")
+            for r in rows], rows
+
+
+def slam():
+    from isas_crawler.slam import bench
+    result = bench.run()
+    rows = [(f"SLAM {r['particles']} particles", f"{r['updates_per_s']:.1f} upd/s",
+             f"{r['speedup_vs_reference']:.0f}x the numpy reference{' (scaled)' if r['reference_scaled'] else ''}, "
+             f"{r['bytes_per_particle']} B/particle")
+            for r in result["results"]]
+    rows.append(("SLAM kernel compile (or cache load)", f"{result['results'][0]['compile_s']:.2f} s", "numba"))
+    return rows, result
+
+
+def twin():
+    from isas_crawler.twin import bench
+    return bench.run()
 
 
 def main():
     table, results = [], {}
-    rows, results["firmware_size"] = firmware_size()
-    table += rows
+    for name, part in (("firmware_size", firmware_size), ("slam", slam), ("twin", twin)):
+        print(f"bench: {name} ...", file=sys.stderr, flush=True)
+        rows, results[name] = part()
+        table += rows
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2) + "\n")
     width = max(len(r[0]) for r in table)
-    print(f"{'benchmark':{width}s}  {'value':>14s}  reference")
+    print(f"\n{'benchmark':{width}s}  {'value':>14s}  reference")
     for name, value, ref in table:
         print(f"{name:{width}s}  {value:>14s}  {ref}")
     print(f"written: {OUT.relative_to(ROOT)}")

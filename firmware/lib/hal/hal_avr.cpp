@@ -126,7 +126,7 @@ bool hal_capture_get(uint16_t *ticks) {
 }
 
 // ---- Serial1 ----
-#define UART_RX_SIZE 64  // power of two
+#define UART_RX_SIZE 128  // power of two; holds a whole K reply (64 data bytes + 6 of framing) and more
 static volatile uint8_t uart_rx[UART_RX_SIZE];
 static volatile uint8_t uart_head, uart_tail;
 
@@ -141,7 +141,7 @@ ISR(USART1_RX_vect) {
 
 void hal_uart_begin(uint32_t baud) {
   UCSR1B = 0;
-  UCSR1A = _BV(U2X1);
+  UCSR1A |= _BV(U2X1);  // NOTE: read-modify-write keeps UDRE1 as it is (simavr stores a written 0)
   uint16_t ubrr = (uint16_t)((F_CPU / 8 + baud / 2) / baud - 1);
   UBRR1H = (uint8_t)(ubrr >> 8);
   UBRR1L = (uint8_t)ubrr;
@@ -159,7 +159,9 @@ int16_t hal_uart_read(void) {
 
 void hal_uart_write(const uint8_t *buf, uint16_t len) {
   while (len--) {
-    while (!(UCSR1A & _BV(UDRE1))) {
+    // Bounded: one byte takes 40 us at 250 kbaud; a UART that never frees its buffer cannot hang us.
+    uint16_t start = hal_ticks();
+    while (!(UCSR1A & _BV(UDRE1)) && (uint16_t)(hal_ticks() - start) < 200 * HAL_TICKS_PER_US) {
     }
     UDR1 = *buf++;
   }

@@ -48,19 +48,17 @@ static uint8_t lookup(const char *word, uint8_t n) {
   return CMD_NONE;
 }
 
-// [+|-] digit{1..6}, nothing else; magnitudes over 32767 saturate.
+// [+|-] digit{1..6} in s[0..n), nothing else; magnitudes over 32767 saturate (always out of range).
 static bool parse_int(const char *s, uint8_t n, int16_t *out) {
-  uint8_t i = 0;
-  bool neg = false;
-  if (n && (s[0] == '+' || s[0] == '-')) {
-    neg = s[0] == '-';
-    i = 1;
+  bool neg = n && *s == '-';
+  if (n && (*s == '+' || *s == '-')) {
+    s++;
+    n--;
   }
-  uint8_t digits = (uint8_t)(n - i);
-  if (digits < 1 || digits > 6) return false;
+  if (n < 1 || n > 6) return false;
   uint16_t v = 0;
-  for (; i < n; i++) {
-    uint8_t d = (uint8_t)(s[i] - '0');
+  while (n--) {
+    uint8_t d = (uint8_t)(*s++ - '0');
     if (d > 9) return false;
     v = v > 3275 ? 32767 : (uint16_t)(v * 10 + d);
   }
@@ -70,53 +68,50 @@ static bool parse_int(const char *s, uint8_t n, int16_t *out) {
 }
 
 uint8_t proto_parse(const char *line, uint8_t len, Command *cmd) {
-  uint8_t i = 0;
-  cmd->id = CMD_NONE;
-  cmd->argc = 0;
-  for (uint8_t a = 0; a < PROTO_MAX_ARGS; a++) cmd->arg[a] = 0;
+  const char *p = line, *end = line + len;
+  *cmd = Command();
 
-  // 1. The word: up to a separator or a blank; letters only.
-  while (i < len && is_blank(line[i])) i++;
-  uint8_t w0 = i;
-  while (i < len && !is_sep(line[i]) && !is_blank(line[i])) i++;
-  uint8_t wn = (uint8_t)(i - w0);
-  if (wn == 0) return ERR_EMPTY_COMMAND;
-  uint8_t id = lookup(line + w0, wn);
+  // 1. The word: letters up to a separator, a blank or the end.
+  while (p < end && is_blank(*p)) p++;
+  const char *w = p;
+  while (p < end && ((*p | 0x20) >= 'a' && (*p | 0x20) <= 'z')) p++;
+  if (p < end && !is_sep(*p) && !is_blank(*p)) return ERR_UNKNOWN_COMMAND;  // "USX1", "0,1"
+  if (p == w) return ERR_EMPTY_COMMAND;
+  uint8_t id = lookup(w, (uint8_t)(p - w));
   if (id == CMD_NONE) return ERR_UNKNOWN_COMMAND;
 
-  // 2. The fields: split on separators, blanks trimmed; one trailing separator is ignored.
+  // 2. The fields: split on separators, blanks trimmed; one trailing separator is ignored. Numbers
+  // are parsed on the way, their failures kept until the count is checked.
   // NOTE: text after the word without a separator starts the first field ("US 0 10" -> "0 10").
-  uint8_t start[PROTO_MAX_ARGS], size[PROTO_MAX_ARGS];
-  uint8_t count = 0, last_size = 0;
-  while (i < len && is_blank(line[i])) i++;
-  if (i < len && is_sep(line[i])) i++;
-  uint8_t j = i;
-  while (j < len && is_blank(line[j])) j++;
-  if (j < len) {  // something besides blanks follows
-    uint8_t f0 = i;
-    for (j = i;; j++) {
-      if (j < len && !is_sep(line[j])) continue;
-      uint8_t a = f0, b = j;
-      while (a < b && is_blank(line[a])) a++;
-      while (b > a && is_blank(line[b - 1])) b--;
-      if (count < PROTO_MAX_ARGS) {
-        start[count] = a;
-        size[count] = (uint8_t)(b - a);
-      }
-      last_size = (uint8_t)(b - a);
+  while (p < end && is_blank(*p)) p++;
+  if (p < end && is_sep(*p)) p++;
+  uint8_t count = 0, bad = 0, last_empty = 0;  // bad: bit i = field i is not a number
+  const char *q = p;
+  while (q < end && is_blank(*q)) q++;
+  if (q < end) {
+    for (;;) {
+      const char *f = p;
+      while (p < end && !is_sep(*p)) p++;
+      const char *e = p;
+      while (f < e && is_blank(*f)) f++;
+      while (e > f && is_blank(e[-1])) e--;
+      last_empty = f == e;
+      if (count < PROTO_MAX_ARGS && !parse_int(f, (uint8_t)(e - f), &cmd->arg[count])) bad |= (uint8_t)(1u << count);
       if (count < 255) count++;
-      if (j >= len) break;
-      f0 = (uint8_t)(j + 1);
+      if (p == end) break;
+      p++;  // past the separator
     }
-    if (count >= 2 && last_size == 0) count--;  // the one trailing separator
+    if (count >= 2 && last_empty) {
+      count--;
+      if (count < PROTO_MAX_ARGS) bad &= (uint8_t)~(1u << count);
+    }
   }
 
   // 3. Check the whole line: count, then numbers, then ranges.
   const CommandSpec *spec = &specs[id - 1];
   if (count < pgm_read_byte(&spec->min_args) || count > pgm_read_byte(&spec->max_args))
     return ERR_BAD_ARGUMENT_COUNT;
-  for (uint8_t a = 0; a < count; a++)
-    if (!parse_int(line + start[a], size[a], &cmd->arg[a])) return ERR_NOT_A_NUMBER;
+  if (bad) return ERR_NOT_A_NUMBER;
   if (id == CMD_US && count < 2) cmd->arg[1] = 1;
   uint8_t first = pgm_read_byte(&range_first[id - 1]);
   for (uint8_t a = 0; a < count; a++) {

@@ -19,7 +19,7 @@ void reply_str(Reply *r, const char *s);    // RAM string
 void reply_pstr(Reply *r, const char *s);   // flash string (PSTR)
 void reply_int(Reply *r, int32_t v);
 void reply_uint(Reply *r, uint32_t v);
-// Format in flash; each placeholder takes the next argument: '%' an int, '&' a uint32_t,
+// Format in flash; each marker takes the next argument: '%' an int, '&' a uint32_t,
 // '@' the index of a word (reply.cpp: true/false, gait and reset names, error names).
 void reply_fmt(Reply *r, const char *fmt, ...);
 

@@ -1,0 +1,66 @@
+"""`crawler twin [--scene FILE] [--port N] [--password PW] [--speed X] [--firmware ELF]` (shared/specs/interfaces.md)."""
+
+import signal
+import sys
+import threading
+
+
+def register(subparsers):
+    """Add the `twin` subcommand to the crawler CLI's subparsers; it runs with args.func(args)."""
+    parser = subparsers.add_parser("twin", help="run the digital twin (the firmware ELF in the hil rig) behind REST",
+                                   description="Runs the firmware ELF in the hil rig behind an emulated Yún Linux "
+                                               "side; prints the REST URL and serves until interrupted.")
+    parser.add_argument("--scene", metavar="FILE", help="scene JSON (default scenes/table.json)")
+    parser.add_argument("--port", type=int, default=0, metavar="N", help="REST port on 127.0.0.1 (default: free)")
+    parser.add_argument("--password", metavar="PW",
+                        help="root password for REST (default: as in openwrt/etc/config/arduino, 'arduino')")
+    parser.add_argument("--speed", type=float, default=1.0, metavar="X",
+                        help="simulated/wall time factor (1 = real time, 0 = as fast as possible)")
+    parser.add_argument("--firmware", metavar="ELF", help="firmware ELF (default .pio/build/yun_debian/firmware.elf)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sonar and motion noise")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args, out=sys.stdout):
+    """Start the twin, print its URL, block until SIGINT/SIGTERM; exit status 0, or 1 when it cannot start."""
+    from .runner import Twin, TwinError
+    from .rig import RigError
+    if not 0 <= args.port <= 65535:
+        print(f"crawler twin: --port {args.port} outside 0..65535", file=sys.stderr)
+        return 2
+    if not 0 <= args.speed <= 1000:
+        print(f"crawler twin: --speed {args.speed} outside 0..1000", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    # NOTE: our own SIGINT handler too: a shell starting us in the background leaves SIGINT ignored
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with Twin(args.scene, firmware=args.firmware, password=args.password, speed=args.speed, seed=args.seed,
+                  port=args.port) as twin:
+            print(f"REST {twin.url}/arduino/", file=out, flush=True)
+            print(f"pty {twin.pty}, rig speed {args.speed:g}; Ctrl-C stops", file=out, flush=True)
+            while not stop.wait(0.5):
+                if not twin.rig.running:
+                    print("crawler twin: the rig exited", file=sys.stderr)
+                    return 1
+    except (TwinError, RigError, OSError, ValueError) as exc:
+        print(f"crawler twin: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def main(argv=None):
+    """Stand-alone entry (python -m isas_crawler.twin.cli) with the same options."""
+    import argparse
+    parser = argparse.ArgumentParser(prog="crawler")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

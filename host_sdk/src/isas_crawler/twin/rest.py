@@ -1,0 +1,287 @@
+"""The REST front: `/arduino/<path>` served by the Yún's rules (shared/specs/bridge-protocol.md §4).
+
+uhttpd's alias + LuCI's board_plain_socket, emulated: the non-empty path segments joined by '/' plus CR LF go to the
+sketch through the bridge's listener (127.0.0.1:5555 on the robot); everything the sketch writes is read until it
+closes, each read limited to socket_timeout (5 s, else HTTP 500 with an empty body); a `Status:` header block becomes
+the HTTP status and headers. Zero segments give 404 without contacting the sketch. Authentication is LuCI's
+sysauth for secure_rest_api: HTTP Basic (or username/password parameters, or the sysauth cookie) as root with the root
+password or its SHA-256 hex; none gives 401 with `WWW-Authenticate: Basic realm="arduino"`, wrong ones 403.
+
+Decision (the Yún's behaviour is unconfirmed): the path is %-decoded before it is split, as uhttpd decodes URLs; a
+decoded CR or LF would forge a second line to the sketch, so such a path is refused here with 400 bad_character.
+"""
+
+import base64
+import binascii
+import hmac
+import json
+import logging
+import secrets
+import socket
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from urllib.parse import parse_qs, unquote_to_bytes, urlsplit
+
+from .uci import load_rest_config, password_hash
+
+log = logging.getLogger("isas_crawler.twin.rest")
+
+PREFIX = "/arduino"
+SCRIPT_TIMEOUT_S = 60.0        # uhttpd's script_timeout: the CGI is killed after this, whatever the sketch does
+MAX_REPLY = 1 << 20            # NOTE: bounded; the sketch's replies are a few hundred bytes
+MAX_BODY = 1 << 16
+BAD_CHARACTER = 6              # docs/errors.csv
+
+
+def _error_json(code, name):
+    return json.dumps({"err": code, "name": name}, separators=(",", ":")).encode()
+
+
+def sketch_line(path):
+    """Bytes the sketch receives for a request path (query removed), or None for zero segments.
+
+    ValueError when the decoded path holds CR or LF.
+    """
+    raw = urlsplit(path).path
+    if raw != PREFIX and not raw.startswith(PREFIX + "/"):
+        raise LookupError(raw)
+    decoded = unquote_to_bytes(raw[len(PREFIX):])
+    if b"\r" in decoded or b"\n" in decoded:
+        raise ValueError("CR or LF in the path")
+    segments = [s for s in decoded.split(b"/") if s]
+    if not segments:
+        return None
+    return b"/".join(segments) + b"\r\n"
+
+
+def parse_sketch_reply(data):
+    """(status, headers [(k, v)], body) for what the sketch wrote, by LuCI's rules; status 500 on a bad header block."""
+    lines = data.split(b"\r\n")
+    if len(lines) == 1 or not lines[0].startswith(b"Status"):
+        return 200, [("Content-Type", "text/plain")], data
+    status, headers = 200, []
+    for number, line in enumerate(lines):
+        if line == b"":
+            body = b"\r\n".join(lines[number + 1:])
+            break
+        key, sep, value = line.decode("latin-1").partition(":")
+        value = value.split(":")[0].strip()      # NOTE: LuCI cuts a header value at its next ':'
+        if not sep:
+            continue
+        if key.strip().lower() == "status":
+            try:
+                status = int(value.split()[0])
+            except (ValueError, IndexError):
+                return 500, [], b""
+            if not 100 <= status <= 599:
+                return 500, [], b""
+        else:
+            headers.append((key.strip(), value))
+    else:
+        return 500, [], b""                       # no empty line: LuCI's body step fails
+    return status, headers, body
+
+
+class _Handler(BaseHTTPRequestHandler):
+    protocol_version = "HTTP/1.1"
+    server_version = "uhttpd-twin"
+    sys_version = ""
+
+    def log_message(self, fmt, *args):
+        log.debug("%s %s", self.address_string(), fmt % args)
+
+    def do_GET(self):
+        self._serve()
+
+    do_POST = do_PUT = do_DELETE = do_GET
+
+    # --- replies
+    def _reply(self, status, body=b"", content_type="text/plain", headers=()):
+        self.send_response(status)
+        names = {k.lower() for k, _ in headers}
+        if "content-type" not in names:
+            self.send_header("Content-Type", content_type)
+        for key, value in headers:
+            self.send_header(key, value)
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        if self.command != "HEAD":
+            self.wfile.write(body)
+
+    # --- request
+    def _read_body(self):
+        try:
+            length = int(self.headers.get("Content-Length") or 0)
+        except ValueError:
+            length = 0
+        if length <= 0:
+            return b""
+        if length > MAX_BODY:
+            self.close_connection = True
+            return b""
+        return self.rfile.read(length)
+
+    def _credentials(self, query, form):
+        """(user, password) offered, 'cookie' for a valid session, or None."""
+        front = self.server.front
+        header = self.headers.get("Authorization")
+        if header:
+            scheme, _, token = header.partition(" ")
+            if scheme.lower() != "basic":
+                return ("", "")
+            try:
+                user, _, password = base64.b64decode(token.strip(), validate=True).decode("utf-8").partition(":")
+            except (binascii.Error, UnicodeDecodeError):
+                return ("", "")
+            return (user, password)
+        for params in (form, query):
+            if "username" in params or "password" in params:
+                return (params.get("username", [""])[0], params.get("password", [""])[0])
+        for part in (self.headers.get("Cookie") or "").split(";"):
+            name, _, value = part.strip().partition("=")
+            if name == "sysauth" and front.session_valid(value):
+                return "cookie"
+        return None
+
+    def _serve(self):
+        front = self.server.front
+        body = self._read_body()
+        try:
+            line = sketch_line(self.path)
+        except LookupError:
+            self._reply(404, b"No page is registered at this path in the twin.\n")
+            return
+        except ValueError:
+            self._reply(400, _error_json(BAD_CHARACTER, "bad_character"), "application/json")
+            return
+        split = urlsplit(self.path)
+        query = parse_qs(split.query)
+        form = {}
+        if self.headers.get("Content-Type", "").startswith("application/x-www-form-urlencoded"):
+            form = parse_qs(body.decode("latin-1"))
+        extra = []
+        if front.config.secure_rest_api:
+            offered = self._credentials(query, form)
+            if offered is None:
+                self._reply(401, b"Authorization Required\n",
+                            headers=[("WWW-Authenticate", 'Basic realm="arduino"')])
+                return
+            if offered != "cookie":
+                if not front.password_ok(*offered):
+                    self._reply(403, b"Forbidden: wrong user name or password\n")
+                    return
+                extra.append(("Set-Cookie", f"sysauth={front.new_session()}; path=/"))
+        if line is None:
+            self._reply(404, b"No command given: /arduino/<command>\n", headers=extra)
+            return
+        status, headers, reply = front.call_sketch(line)
+        callback = (query.get("callback") or query.get("jsonp") or [None])[0]
+        if callback and any(k.lower() == "content-type" and v.startswith("application/json") for k, v in headers):
+            reply = callback.encode("latin-1", "replace") + b"(" + reply + b")"
+        self._reply(status, reply, headers=headers + extra)
+
+
+class RestFront:
+    """HTTP server on 127.0.0.1 in front of the bridge listener at 127.0.0.1:bridge_port.
+
+    bridge_port: a port number, or a callable giving the port the bridge listens on now.
+    """
+
+    def __init__(self, bridge_port, config=None, port=0, script_timeout=SCRIPT_TIMEOUT_S):
+        self._bridge_port = bridge_port
+        self.config = config if config is not None else load_rest_config()
+        self.script_timeout = script_timeout
+        self._server = ThreadingHTTPServer(("127.0.0.1", port), _Handler)
+        self._server.daemon_threads = True
+        self._server.front = self
+        self._sessions = set()
+        self._lock = threading.Lock()
+        self._thread = None
+        self.calls = 0
+
+    @property
+    def bridge_port(self):
+        port = self._bridge_port
+        return port() if callable(port) else port
+
+    @property
+    def port(self):
+        return self._server.server_address[1]
+
+    @property
+    def url(self):
+        """Base URL as the SDK takes it (Crawler.connect)."""
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self):
+        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.05},
+                                        name="twin-rest", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self):
+        self._server.shutdown()
+        self._server.server_close()
+        if self._thread is not None:
+            self._thread.join(2.0)
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    # --- auth
+    def password_ok(self, user, password):
+        if user != "root":
+            return False
+        stored = self.config.password_sha256
+        if len(password) == 64 and hmac.compare_digest(password.lower(), stored):
+            return True
+        return hmac.compare_digest(password_hash(password), stored)
+
+    def new_session(self):
+        token = secrets.token_hex(16)
+        with self._lock:
+            self._sessions.add(token)
+        return token
+
+    def session_valid(self, token):
+        with self._lock:
+            return token in self._sessions
+
+    # --- the sketch
+    def call_sketch(self, line):
+        """(status, headers, body) for one line sent to the sketch, by LuCI's board_plain_socket rules."""
+        self.calls += 1
+        timeout = self.config.socket_timeout
+        try:
+            sock = socket.create_connection(("127.0.0.1", self.bridge_port), timeout=timeout)
+        except OSError as exc:
+            message = f"Could not connect to YunServer {exc.errno or 0} {exc.strerror or exc}"
+            return 500, [("Content-Type", "text/plain")], message.encode()
+        data = bytearray()
+        deadline = time.monotonic() + self.script_timeout
+        with sock:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            try:
+                sock.sendall(line)
+                while True:
+                    sock.settimeout(max(0.001, min(timeout, deadline - time.monotonic())))
+                    chunk = sock.recv(4096)
+                    if not chunk:
+                        break
+                    data += chunk
+                    if len(data) > MAX_REPLY:
+                        log.warning("sketch reply over %d B; HTTP 500", MAX_REPLY)
+                        return 500, [], b""
+            except socket.timeout:
+                late = time.monotonic() >= deadline
+                log.info("sketch read timed out (%s) for %r; HTTP 500",
+                         "script_timeout" if late else f"{timeout:g} s per read", bytes(line))
+                return 500, [], b""
+            except OSError as exc:
+                log.info("sketch connection failed: %s; HTTP 500", exc)
+                return 500, [], b""
+        return parse_sketch_reply(bytes(data))

@@ -1,0 +1,260 @@
+"""The hil rig process (build/hil/crawler-rig) and a client for its control channel (docs/rig.md).
+
+The rig runs with the control channel on its stdin/stdout: EOF on stdin ends it, so a twin that dies takes the
+rig with it. A reader thread splits the rig's output into replies (one per request, in order) and `event` lines.
+"""
+
+import collections
+import logging
+import os
+import queue
+import signal
+import subprocess
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+log = logging.getLogger("isas_crawler.twin.rig")
+
+REPO_ROOT = Path(__file__).resolve().parents[4]
+DEFAULT_RIG = REPO_ROOT / "build" / "hil" / "crawler-rig"
+DEFAULT_FIRMWARE = REPO_ROOT / ".pio" / "build" / "yun_debian" / "firmware.elf"
+COMMAND_TIMEOUT_S = 5.0
+
+
+class RigError(RuntimeError):
+    """The rig is missing, would not start, died, or refused a request (reason from its `err` reply)."""
+
+    def __init__(self, message, reason=None):
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Reply:
+    """One `ok` reply: its tokens after `ok`, and those of the form key=value as a dict."""
+    tokens: tuple
+    values: dict
+
+    @classmethod
+    def parse(cls, line):
+        tokens = tuple(line.split()[1:])
+        return cls(tokens, dict(t.split("=", 1) for t in tokens if "=" in t))
+
+    def int(self, key):
+        return int(self.values[key], 0)
+
+    def float(self, key):
+        return float(self.values[key])
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """One decoded servo pulse: servo, rising edge (simulated µs), width and period (µs), flags."""
+    servo: int
+    t_us: int
+    width_us: int
+    period_us: int
+    powered: bool
+    limit: str          # "" within the calibrated limits, "L" below SERVOn_MIN_US, "H" above SERVOn_MAX_US
+
+    @classmethod
+    def parse(cls, text):
+        ch, t_us, width, period, flags = text.split(",")
+        return cls(int(ch), int(t_us), int(width), int(period), flags[:1] == "p", flags[1:])
+
+
+@dataclass(frozen=True)
+class Trace:
+    pulses: tuple
+    now_us: int
+    next_us: int
+    lost: bool
+
+
+class Rig:
+    """The rig process running `firmware` at `speed` (1 = wall clock, 0 = free-running)."""
+
+    def __init__(self, firmware=None, binary=None, speed=1.0, seed=1, eeprom_hex=None, extra_args=(),
+                 stderr_path=None):
+        self.binary = Path(binary) if binary else DEFAULT_RIG
+        self.firmware = Path(firmware) if firmware else DEFAULT_FIRMWARE
+        self.speed = speed
+        self.seed = seed
+        self.eeprom_hex = eeprom_hex
+        self.extra_args = tuple(extra_args)
+        self.stderr_path = stderr_path
+        self.pty = None
+        self.ready = {}
+        self.events = collections.deque(maxlen=1000)    # every event line after start-up, with the wall time
+        self._replies = queue.Queue()
+        self._ready = threading.Event()
+        self._lock = threading.Lock()
+        self._proc = None
+        self._reader = None
+        self._stderr = None
+
+    # --- process
+    def start(self, timeout=10.0):
+        for what, path, hint in (("rig", self.binary, "make -C tools/hil"),
+                                 ("firmware ELF", self.firmware, "pio run -e yun_debian")):
+            if not path.is_file():
+                raise RigError(f"{what} {path} is missing; build it with `{hint}` (or `make test`)")
+        cmd = [str(self.binary), "--speed", f"{self.speed:g}", "--seed", str(int(self.seed)), *self.extra_args]
+        if self.eeprom_hex:
+            cmd += ["--eeprom-hex", self.eeprom_hex]
+        cmd.append(str(self.firmware))
+        self._stderr = open(self.stderr_path, "ab") if self.stderr_path else subprocess.DEVNULL
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr,
+                                      bufsize=0, start_new_session=True)
+        self._reader = threading.Thread(target=self._read, name="twin-rig-reader", daemon=True)
+        self._reader.start()
+        deadline = time.monotonic() + timeout
+        while not self._ready.wait(0.05):
+            if self._proc.poll() is not None or time.monotonic() > deadline:
+                code = self._proc.poll()
+                self.stop()
+                what = f"exited with status {code}" if code is not None else f"did not report ready within {timeout} s"
+                raise RigError(f"rig {what} at start-up ({' '.join(cmd)}); see {self.stderr_path or 'its stderr'}")
+        return self
+
+    def _read(self):
+        for raw in self._proc.stdout:
+            line = raw.decode("ascii", "replace").strip()
+            if line.startswith("event "):
+                kind, _, rest = line[6:].partition(" ")
+                if kind == "pty":
+                    self.pty = rest.strip()
+                elif kind == "ready":
+                    self.ready = Reply.parse("x " + rest).values
+                    self._ready.set()
+                else:
+                    self.events.append((time.monotonic(), kind, Reply.parse("x " + rest).values))
+                    if kind in ("crash", "reset"):
+                        log.warning("rig event: %s", line)
+            elif line:
+                self._replies.put(line)
+        self._replies.put(None)
+
+    @property
+    def running(self):
+        return self._proc is not None and self._proc.poll() is None
+
+    def stop(self, timeout=3.0):
+        """quit, then SIGTERM, then SIGKILL; leaves no process behind."""
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        try:
+            if proc.poll() is None:
+                try:
+                    proc.stdin.write(b"quit\n")
+                    proc.stdin.close()
+                except OSError:
+                    pass
+                try:
+                    proc.wait(timeout)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGTERM)
+                    try:
+                        proc.wait(timeout)
+                    except subprocess.TimeoutExpired:
+                        os.killpg(proc.pid, signal.SIGKILL)
+                        proc.wait(timeout)
+        finally:
+            if self._reader is not None:
+                self._reader.join(timeout)
+            for stream in (proc.stdin, proc.stdout):
+                try:
+                    stream.close()
+                except OSError:
+                    pass
+            if self._stderr not in (None, subprocess.DEVNULL):
+                self._stderr.close()
+
+    # --- control channel
+    def command(self, line, timeout=COMMAND_TIMEOUT_S):
+        """Send one request; its Reply, or RigError for `err` replies, a dead rig or a timeout."""
+        with self._lock:
+            proc = self._proc
+            if proc is None or proc.poll() is not None:
+                raise RigError(f"rig is not running (request {line!r})")
+            try:
+                proc.stdin.write(line.encode("ascii") + b"\n")
+            except OSError as exc:
+                raise RigError(f"rig control channel closed: {exc}") from None
+            try:
+                reply = self._replies.get(timeout=timeout)
+            except queue.Empty:
+                raise RigError(f"rig did not answer {line!r} within {timeout} s") from None
+        if reply is None:
+            raise RigError(f"rig exited while answering {line!r}")
+        if reply.startswith("ok"):
+            return Reply.parse(reply)
+        words = reply.split(maxsplit=2)
+        reason = words[1] if len(words) > 1 else "unknown"
+        raise RigError(f"rig refused {line!r}: {reply}", reason)
+
+    def time_us(self):
+        return self.command("time").int("t_us")
+
+    def speed_report(self):
+        """{'target', 'ratio', 'total_ratio', 'sim_us', 'wall_us'} as floats."""
+        return {k: float(v) for k, v in self.command("speed").values.items()}
+
+    def set_speed(self, factor):
+        self.command(f"speed {factor:g}")
+
+    def set_ranges(self, ranges_mm):
+        """Four distances in mm (None: nothing in range)."""
+        words = ["none" if r is None else str(int(round(r))) for r in ranges_mm]
+        if len(words) != 4:
+            raise ValueError("four ranges expected")
+        self.command("ranges " + " ".join(words))
+
+    def set_noise(self, sigma_mm, sensor="all"):
+        self.command(f"noise {sensor} {float(sigma_mm):g}")
+
+    def set_imu(self, ax, ay, az, gx, gy, gz, temp):
+        self.command("imu " + " ".join(str(int(v)) for v in (ax, ay, az, gx, gy, gz, temp)))
+
+    def imu_state(self):
+        return self.command("imu").values
+
+    def fault(self, name, on=True):
+        self.command(f"fault {name} {'on' if on else 'off'}")
+
+    def faults(self):
+        return {k: v == "on" for k, v in self.command("fault").values.items()}
+
+    def servo_trace(self, since_us=None):
+        """Trace of the pulses whose rising edge is later than since_us (all held, without it)."""
+        reply = self.command("servo trace" if since_us is None else f"servo trace since {int(since_us)}")
+        pulses = tuple(Pulse.parse(t) for t in reply.tokens if t.count(",") == 4)
+        return Trace(pulses, reply.int("now"), reply.int("next"), reply.values.get("lost") == "1")
+
+    def stack(self):
+        return self.command("stack").values
+
+    def stack_free(self):
+        return self.command("stack").int("free")
+
+    def uart(self):
+        return self.command("uart").values
+
+    def sonar(self):
+        return self.command("sonar").values
+
+    def mux(self):
+        return self.command("mux").values
+
+    def reset(self):
+        self.command("reset")
+
+    def resets(self, cause=None):
+        """Reset events seen so far (optionally only those with `cause`)."""
+        return [e for e in list(self.events) if e[1] == "reset" and (cause is None or e[2].get("cause") == cause)]
+
+    def crashes(self):
+        return [e for e in list(self.events) if e[1] == "crash"]

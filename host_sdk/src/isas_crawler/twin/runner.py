@@ -1,0 +1,234 @@
+"""Twin: the rig running the firmware ELF, the emulated Yún Linux side in front of it, and the world, as one unit.
+
+    with Twin("scenes/table.json", speed=1.0, seed=0) as twin:
+        requests.get(twin.url + "/arduino/status", auth=("root", "arduino"))
+
+Start order: rig (pty) → login shell on the pty (the firmware types run-bridge into it) → REST front → world;
+ready once the REST front answers STATUS with 200 through the whole chain. stop() undoes it in reverse and
+leaves no process, thread or socket behind.
+"""
+
+import base64
+import http.client
+import logging
+import os
+import shutil
+import socket
+import tempfile
+import time
+from pathlib import Path
+
+from .bridge import BridgeDaemon
+from .rest import RestFront
+from .rig import Rig, RigError
+from .shell import LoginShell
+from .uci import load_rest_config, password_hash
+
+log = logging.getLogger("isas_crawler.twin")
+
+BRIDGE_PORT = 5555              # the firmware's BridgeServer port (config.h BRIDGE_PORT)
+START_TIMEOUT_S = 30.0
+BOOT_S = 0.5                    # simulated time the firmware gets after a reset before its console is used
+
+
+class TwinError(RuntimeError):
+    """The twin could not start (missing ELF or rig, firmware link not coming up) or failed while running."""
+
+
+def free_port():
+    """A TCP port on 127.0.0.1 free right now (the kernel's choice)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _load_scene(scene):
+    from .. import sim
+    if scene is None:
+        scene = sim.default_scene_path()
+    if isinstance(scene, (str, os.PathLike)):
+        path = Path(scene)
+        if not path.is_file():
+            raise TwinError(f"scene file {path} not found")
+        return sim.load_scene(path)
+    return scene
+
+
+class Twin:
+    """The digital twin as a context manager; `.url` (REST base), `.rig`, `.world`, `.shell`, `.rest`.
+
+    password: the Yún's root password for this run (None: the hash in openwrt/etc/config/arduino).
+    secure: override secure_rest_api (None: as configured). speed: rig pacing (1 = wall clock, 0 = free).
+    eeprom_hex: EEPROM preload (rig --eeprom-hex). to_console() switches the firmware to its Serial1 console.
+    """
+
+    def __init__(self, scene=None, firmware=None, password=None, speed=1.0, seed=0, port=0, rig_binary=None,
+                 rest_config=None, secure=None, motion_noise=None, sonar_noise_mm=0.0, eeprom_hex=None,
+                 start_timeout=START_TIMEOUT_S, log_dir=None):
+        self.scene_arg = scene
+        self.firmware = firmware
+        self.rig_binary = rig_binary
+        self.speed = speed
+        self.seed = seed
+        self.port = port
+        self.sonar_noise_mm = sonar_noise_mm
+        self.motion_noise = motion_noise
+        self.eeprom_hex = eeprom_hex
+        self.start_timeout = start_timeout
+        config = load_rest_config(rest_config)
+        if password is not None:
+            config = config.with_password(password)
+        if secure is not None:
+            config = config.with_security(secure)
+        self.rest_config = config
+        # NOTE: without a password given, the stored hash itself is one (LuCI takes the 64-hex hash as a password)
+        if password is None:
+            password = "arduino" if config.password_sha256 == password_hash("arduino") else config.password_sha256
+        self.password = password
+        self._own_log_dir = log_dir is None
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.rig = self.shell = self.rest = self.world = None
+        self.bridge_port = None
+        self.pty = None
+        self._fd = None
+
+    # --- lifecycle
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    def start(self):
+        try:
+            self._start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def _start(self):
+        if self.log_dir is None:
+            self.log_dir = Path(tempfile.mkdtemp(prefix="isas-twin-"))
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        scene = _load_scene(self.scene_arg)
+        self.rig = Rig(self.firmware, self.rig_binary, speed=self.speed, seed=self.seed,
+                       eeprom_hex=self.eeprom_hex,
+                       stderr_path=self.log_dir / "rig.log")
+        try:
+            self.rig.start()
+        except RigError as exc:
+            raise TwinError(str(exc)) from None
+        self.rig.set_noise(self.sonar_noise_mm)
+        self.pty = self.rig.pty
+        from .world import World, DEFAULT_MOTION_NOISE
+        noise = DEFAULT_MOTION_NOISE if self.motion_noise is None else self.motion_noise
+        self.world = World(scene, self.rig, seed=self.seed, motion_noise=noise).start()
+        self._fd = os.open(self.pty, os.O_RDWR | os.O_NOCTTY)
+        self.bridge_port = free_port()
+        port_map = {BRIDGE_PORT: self.bridge_port}
+        self.shell = LoginShell(self._fd, daemon_factory=lambda fd: BridgeDaemon(
+            fd, port_map=port_map, bind_timeout=1.0, any_port_fallback=True))
+        self.shell.start()
+        self.rest = RestFront(self._listening_port, self.rest_config, port=self.port).start()
+        self.wait_ready(self.start_timeout)
+
+    def stop(self):
+        """Stop everything that was started, in reverse order; safe to call twice."""
+        errors = []
+        for name in ("world", "rest", "shell"):
+            part = getattr(self, name)
+            if part is not None:
+                try:
+                    part.stop()
+                except Exception as exc:
+                    errors.append(f"{name}: {exc}")
+                setattr(self, name, None)
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        if self.rig is not None:
+            self.rig.stop()
+            self.rig = None
+        if self._own_log_dir and self.log_dir is not None and not errors:
+            shutil.rmtree(self.log_dir, ignore_errors=True)
+            self.log_dir = None
+        if errors:
+            raise TwinError("twin stopped with errors: " + "; ".join(errors))
+
+    def _listening_port(self):
+        """Where the sketch's server listens now: the mapped port, unless it was taken and the daemon moved."""
+        shell = self.shell
+        daemon = shell.daemon if shell is not None else None
+        port = daemon.listen_port if daemon is not None else None
+        return port if port is not None else self.bridge_port
+
+    # --- access
+    @property
+    def url(self):
+        """REST base URL for Crawler.connect; commands live under url + '/arduino/'."""
+        if self.rest is None:
+            raise TwinError("the twin has no REST front (not started, or console mode)")
+        return self.rest.url
+
+    @property
+    def auth(self):
+        """(user, password) for HTTP Basic as the REST config wants it, or None when REST is open."""
+        return ("root", self.password) if self.rest_config.secure_rest_api else None
+
+    def get(self, command, timeout=10.0):
+        """(status, body text) of GET /arduino/<command> with the twin's credentials (plain http.client)."""
+        conn = http.client.HTTPConnection("127.0.0.1", self.rest.port, timeout=timeout)
+        headers = {}
+        if self.auth:
+            token = base64.b64encode(f"{self.auth[0]}:{self.auth[1]}".encode()).decode()
+            headers["Authorization"] = "Basic " + token
+        try:
+            conn.request("GET", "/arduino/" + command, headers=headers)
+            response = conn.getresponse()
+            return response.status, response.read().decode("utf-8", "replace")
+        finally:
+            conn.close()
+
+    def to_console(self, timeout=10.0):
+        """Switch the firmware to its line console on Serial1 the way a user would: `CONSOLE,1` over REST (kept in
+        EEPROM), then a reset. The Linux side lets go of the pty, which `.pty` then names for a serial client."""
+        status, body = self.get("console/1")
+        if status != 200:
+            raise TwinError(f"CONSOLE,1 refused: HTTP {status} {body}")
+        self.rest.stop()
+        self.rest = None
+        self.shell.stop()
+        self.shell = None
+        os.close(self._fd)
+        self._fd = None
+        self.rig.reset()
+        # NOTE: bytes sent while the AVR boots meet a USART not yet set to its baud rate and are lost, as on the
+        # robot; wait until the firmware has run for BOOT_S of simulated time before handing the port out.
+        deadline = time.monotonic() + timeout
+        booted = self.rig.time_us() + int(BOOT_S * 1e6)
+        while self.rig.time_us() < booted:
+            if time.monotonic() > deadline:
+                raise TwinError(f"firmware did not run {BOOT_S} s of simulated time within {timeout} s after reset")
+            time.sleep(0.05)
+        return self.pty
+
+    def wait_ready(self, timeout=START_TIMEOUT_S):
+        """Block until STATUS answers 200 over REST (the firmware's link is up); TwinError after `timeout` s."""
+        deadline = time.monotonic() + timeout
+        last = "no answer"
+        while time.monotonic() < deadline:
+            if self.rig is None or not self.rig.running:
+                raise TwinError(f"rig exited while waiting for the firmware's link; see {self.log_dir}/rig.log")
+            try:
+                status, body = self.get("status", timeout=max(0.5, min(6.0, deadline - time.monotonic())))
+                if status == 200:
+                    return body
+                last = f"HTTP {status} {body[:120]!r}"
+            except (OSError, http.client.HTTPException) as exc:
+                last = repr(exc)
+            time.sleep(0.1)
+        exits = self.shell.bridge_exits if self.shell else []
+        raise TwinError(f"firmware link not up within {timeout} s (last: {last}; bridge runs: {exits}; "
+                        f"shell saw: {list(self.shell.transcript)[-5:] if self.shell else []})")
+

@@ -1,0 +1,182 @@
+"""World coupling: a scene and the crawler's true pose, tied to the rig.
+
+Motion comes from what the pins did (architecture.md): the servo pulses the rig decoded are turned into frames
+(t, [us0..us3]) and fed to the SDK's gait kinematics (models.gait_displacement); the resulting body step moves the
+true pose, plus seeded random-walk noise. Whenever the pose changes, the four ranges for it (the SDK's cone
+casting, sim.cast_cone) go to the rig. Pulses flagged unpowered (fault servo_unpowered) move no leg.
+"""
+
+import logging
+import math
+import threading
+import time
+
+import numpy as np
+
+from .. import models
+
+log = logging.getLogger("isas_crawler.twin.world")
+
+POLL_S = 0.05
+# A servo does not follow pulse changes inside its dead band (hobby servos: 1-8 µs); the firmware's edges jitter by
+# ±1 µs, which must not walk the crawler.
+SERVO_DEADBAND_US = 2
+# Random-walk motion noise: variance grows with the distance walked and the angle turned, so it does not depend
+# on how often the trace is polled. sigma_xy = sqrt(k_trans·|step|), sigma_θ = sqrt(k_rot·|dθ|).
+DEFAULT_MOTION_NOISE = (1e-4, 2e-3)       # (m, rad): 3 mm over a 9 cm step, 1.4° over a 0.3 rad turn
+
+
+class FrameBuilder:
+    """Servo frames (t_s, [us0..us3]) from decoded pulses: a frame closes when a servo pulses again (the firmware
+    refreshes all four every SERVO_FRAME_US). State carries over between calls, so a frame split across two polls
+    is not lost. Unpowered pulses (fault servo_unpowered) leave that servo where it was, and so do changes within
+    the servo's dead band."""
+
+    def __init__(self, deadband_us=SERVO_DEADBAND_US):
+        self.deadband_us = deadband_us
+        self.widths = [None] * 4
+        self._pending = set()
+        self._frame_t = 0.0
+
+    def add(self, pulses):
+        frames = []
+        for pulse in sorted(pulses, key=lambda p: p.t_us):
+            if not 0 <= pulse.servo < 4:
+                continue
+            if pulse.servo in self._pending:
+                if None not in self.widths:
+                    frames.append((self._frame_t, list(self.widths)))
+                self._pending.clear()
+            if not self._pending:
+                self._frame_t = pulse.t_us * 1e-6
+            self._pending.add(pulse.servo)
+            held = self.widths[pulse.servo]
+            if pulse.powered and (held is None or abs(pulse.width_us - held) > self.deadband_us):
+                self.widths[pulse.servo] = pulse.width_us   # NOTE: an unpowered servo holds where it was
+        return frames
+
+
+class World:
+    """Scene + true pose; `step()` consumes new servo pulses, `start()` does so every POLL_S in a thread."""
+
+    def __init__(self, scene, rig, seed=0, calibration=None, motion_noise=DEFAULT_MOTION_NOISE, poll_s=POLL_S):
+        from .. import sim       # NOTE: late, so the bridge daemon's process never loads the SDK's sim
+        self._sim = sim
+        self.scene = scene
+        self.rig = rig
+        self.calibration = calibration or models.default_calibration()
+        self.rng = np.random.default_rng(seed)
+        self.motion_noise = tuple(float(v) for v in motion_noise)
+        self.poll_s = poll_s
+        start = getattr(scene, "start", None)
+        self._pose = np.array(start if start is not None else (0.0, 0.0, 0.0), dtype=float)
+        self.route = [tuple(self._pose)]       # true pose after every change
+        self.lost_pulses = False
+        self._since_us = None
+        self._builder = FrameBuilder()
+        self._last_frame = None
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread = None
+        self.errors = []
+
+    # --- pose and ranges
+    @property
+    def true_pose(self):
+        with self._lock:
+            return tuple(float(v) for v in self._pose)
+
+    def set_pose(self, pose):
+        """Place the crawler (x, y, θ) and give the rig the ranges for it."""
+        with self._lock:
+            self._pose = np.array(pose, dtype=float)
+            self.route.append(self.true_pose)
+        self.push_ranges()
+
+    def ranges(self):
+        """True ranges (m, None beyond range) of the four sonars at the true pose, in sensor order."""
+        pose = self.true_pose
+        return [self._sim.cast_cone(self.scene, pose, beam) for beam in self.calibration.beams]
+
+    def push_ranges(self):
+        mm = [None if r is None or not math.isfinite(r) else r * 1000.0 for r in self.ranges()]
+        self.rig.set_ranges(mm)
+        return mm
+
+    # --- motion from servo pulses
+    def consume(self, pulses):
+        """Move the true pose by decoded pulses (in any order, later than those before); the body step."""
+        frames = self._builder.add(pulses)
+        if self._last_frame is not None:
+            frames.insert(0, self._last_frame)
+        if not frames:
+            return (0.0, 0.0, 0.0)
+        self._last_frame = frames[-1]
+        if len(frames) < 2:
+            return (0.0, 0.0, 0.0)
+        dx, dy, dth = models.gait_displacement(frames, self.calibration)
+        if dx == 0.0 and dy == 0.0 and dth == 0.0:
+            return (0.0, 0.0, 0.0)
+        k_trans, k_rot = self.motion_noise
+        dist = math.hypot(dx, dy)
+        noisy = np.array([dx, dy, dth]) + self.rng.standard_normal(3) * np.array(
+            [math.sqrt(k_trans * dist), math.sqrt(k_trans * dist), math.sqrt(k_rot * abs(dth))])
+        with self._lock:
+            self._pose = models.compose(self._pose, noisy)
+            self.route.append(self.true_pose)
+        return (dx, dy, dth)
+
+    def step(self):
+        """Read the pulses since the last call from the rig, move by them, push the new ranges; the body step."""
+        trace = self.rig.servo_trace(self._since_us)
+        if trace.lost and self._since_us is not None:
+            self.lost_pulses = True
+            log.warning("servo trace lost pulses; the true pose misses part of a motion")
+        if trace.pulses:
+            self._since_us = trace.next_us
+        elif self._since_us is None:
+            self._since_us = trace.now_us
+        moved = self.consume(trace.pulses)
+        if moved != (0.0, 0.0, 0.0):
+            self.push_ranges()
+        return moved
+
+    # --- thread
+    def start(self):
+        self.push_ranges()
+        self._thread = threading.Thread(target=self._run, name="twin-world", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self):
+        while not self._stop.wait(self.poll_s):
+            if not self.rig.running:
+                self.errors.append("rig not running; world stopped")
+                log.warning("rig not running; the world stops following it")
+                break
+            try:
+                self.step()
+            except Exception as exc:             # NOTE: keep the world alive; a test reads `errors`
+                if self._stop.is_set():
+                    break
+                self.errors.append(repr(exc))
+                log.warning("world step failed: %r", exc)
+                del self.errors[:-100]
+
+    def stop(self, timeout=2.0):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def wait_idle(self, quiet_s=0.3, timeout=10.0):
+        """Poll until the pose has not changed for quiet_s (a motion's last pulses are consumed)."""
+        deadline = time.monotonic() + timeout
+        last, since = self.true_pose, time.monotonic()
+        while time.monotonic() < deadline:
+            time.sleep(self.poll_s)
+            pose = self.true_pose
+            if pose != last:
+                last, since = pose, time.monotonic()
+            elif time.monotonic() - since >= quiet_s:
+                return pose
+        raise TimeoutError(f"true pose still changing after {timeout} s")

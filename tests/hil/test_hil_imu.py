@@ -1,0 +1,45 @@
+"""IMU through the chain: raw MPU-6050 registers in the rig → the firmware's burst read → JSON in mg, 0.01 °/s, 0.01 °C."""
+
+import requests
+
+from hil_helpers import get, status
+
+
+def div_round(num, den):
+    """Integer division rounding half away from zero (how the firmware scales the raw values)."""
+    q, r = divmod(abs(num), den)
+    q += 2 * r >= den
+    return q if num >= 0 else -q
+
+
+def test_imu_values_round_trip(clean):
+    twin = clean
+    raw = dict(ax=1638, ay=-819, az=16384, gx=131, gy=-262, gz=13, temp=-1700)
+    twin.rig.set_imu(raw["ax"], raw["ay"], raw["az"], raw["gx"], raw["gy"], raw["gz"], raw["temp"])
+    code, body, _ = get(twin, "imu")
+    assert code == 200, body
+    expected = {"ax_mg": div_round(raw["ax"] * 1000, 16384), "ay_mg": div_round(raw["ay"] * 1000, 16384),
+                "az_mg": div_round(raw["az"] * 1000, 16384), "gx_cdps": div_round(raw["gx"] * 100, 131),
+                "gy_cdps": div_round(raw["gy"] * 100, 131), "gz_cdps": div_round(raw["gz"] * 100, 131),
+                "temp_cC": div_round(raw["temp"] * 10, 34) + 3653}
+    assert body == expected
+    assert twin.rig.imu_state()["asleep"] == "0"          # the firmware woke the part up
+    twin.rig.set_imu(-16384, 0, 0, 0, 0, -13100, 3400)
+    code, body, _ = get(twin, "imu")
+    assert (body["ax_mg"], body["gz_cdps"], body["temp_cC"]) == (-1000, -10000, 4653)
+
+
+def test_imu_absent_or_stuck_is_a_clear_error_in_bounded_time(clean):
+    twin = clean
+    before = status(twin)["up_ms"]
+    for fault, err, name in (("imu_absent", 10, "imu_absent"), ("imu_stuck", 11, "imu_stuck")):
+        twin.rig.fault(fault, True)
+        try:
+            r = requests.get(f"{twin.url}/arduino/imu", auth=("root", "arduino"), timeout=5)
+        finally:
+            twin.rig.fault(fault, False)
+        assert r.status_code == 424 and r.json() == {"err": err, "name": name}
+        assert status(twin)["up_ms"] > before                  # still answering, no reset in between
+    code, body, _ = get(twin, "imu")
+    assert code == 200 and set(body) >= {"ax_mg", "temp_cC"}
+    assert twin.rig.resets() == [] and twin.rig.crashes() == []

@@ -1,0 +1,74 @@
+"""US through the whole chain: REST → Linux side → firmware → muxes → emulated HC-SR04 → the scene's distances."""
+
+import pytest
+
+from hil_helpers import get, pings
+from isas_crawler import Crawler
+from isas_crawler.errors import NoEcho
+
+
+def test_us_reads_the_scene_distance_within_2mm(clean):
+    twin = clean
+    truth = twin.world.ranges()
+    assert sum(r is not None for r in truth) >= 2, truth
+    before = pings(twin)
+    for sensor, true_m in enumerate(truth):
+        code, body, _ = get(twin, f"us/{sensor}/3")
+        assert code == 200, body
+        assert body["us"] == sensor and len(body["mm"]) == 3
+        for mm in body["mm"]:
+            if true_m is None:
+                assert mm is None
+            else:
+                assert mm is not None and abs(mm - true_m * 1000) <= 2, (sensor, mm, true_m)
+    assert [a - b for a, b in zip(pings(twin), before)] == [3, 3, 3, 3]
+
+
+def test_nothing_within_range_reads_no_echo(clean):
+    twin = clean
+    twin.world.set_pose((50.0, 50.0, 0.0))           # far outside every wall: the rig's 38 ms "nothing" echo
+    assert twin.world.ranges() == [None] * 4
+    code, body, _ = get(twin, "us/0/2")
+    assert code == 200 and body == {"us": 0, "mm": [None, None]}
+    twin.rig.set_ranges([6000, 6000, 6000, 6000])     # a real echo, but beyond the firmware's 30 ms window
+    code, body, _ = get(twin, "us/1/2")
+    assert code == 200 and body == {"us": 1, "mm": [None, None]}
+    twin.rig.set_ranges([1500, None, None, None])     # and back within range
+    code, body, _ = get(twin, "us/0/1")
+    assert code == 200 and abs(body["mm"][0] - 1500) <= 2
+
+
+def test_inhibit_floating_gives_no_echo_everywhere_and_the_host_sees_it(clean):
+    twin = clean
+    twin.rig.fault("inh_float", True)
+    assert twin.rig.mux()["trig_mux"] == "float"
+    for sensor in range(4):
+        code, body, _ = get(twin, f"us/{sensor}/2")
+        assert code == 200 and body["mm"] == [None, None]
+    crawler = Crawler.connect(twin.url, password="arduino", timeout=10)
+    try:
+        readings = crawler.scan(samples=2)
+        assert all(r.no_echo for r in readings)
+        with pytest.raises(NoEcho):
+            crawler.sonar(0, samples=2, strict=True)
+    finally:
+        crawler.close()
+    twin.rig.fault("inh_float", False)
+    code, body, _ = get(twin, "us/0/1")
+    truth = twin.world.ranges()[0]
+    assert code == 200 and abs(body["mm"][0] - truth * 1000) <= 2
+
+
+def test_sdk_scan_over_rest_matches_the_scene(clean):
+    twin = clean
+    truth = twin.world.ranges()
+    crawler = Crawler.connect(twin.url, password="arduino", timeout=10)
+    try:
+        readings = crawler.scan(samples=3)
+    finally:
+        crawler.close()
+    for reading, true_m in zip(readings, truth):
+        if true_m is None:
+            assert reading.no_echo
+        else:
+            assert abs(reading.value - true_m) <= 0.002

@@ -1,0 +1,288 @@
+"""The twin's REST front over real HTTP: Yún path rules, LuCI reply rules, timeouts and secure_rest_api auth.
+
+The far end is either a TCP server thread playing the sketch's socket, or the whole Linux side: the REST front,
+the Bridge daemon on a real pty, and a thread on the pty's master speaking the MCU's half of the Bridge protocol.
+"""
+
+import os
+import socket
+import threading
+import time
+
+import pytest
+import requests
+
+from isas_crawler.twin.bridge import BridgeDaemon
+from isas_crawler.twin.framing import FrameReader, encode
+from isas_crawler.twin.rest import RestFront, parse_sketch_reply, sketch_line
+from isas_crawler.twin.uci import RestConfig, UciError, load_rest_config, parse_uci, password_hash
+
+HASH = password_hash("arduino")
+SECURE = RestConfig(True, HASH, 5.0)
+OPEN = RestConfig(False, HASH, 5.0)
+
+
+class SketchSocket:
+    """A TCP listener standing where the bridge's 127.0.0.1:5555 is; `behaviour(line, conn)` answers."""
+
+    def __init__(self, behaviour):
+        self.behaviour = behaviour
+        self.lines = []
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(4)
+        self.sock.settimeout(0.1)
+        self.port = self.sock.getsockname()[1]
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._serve)
+        self.thread.start()
+
+    def _serve(self):
+        while not self.stop.is_set():
+            try:
+                conn, _ = self.sock.accept()
+            except socket.timeout:
+                continue
+            with conn:
+                conn.settimeout(2)
+                data = b""
+                while not data.endswith(b"\r\n"):
+                    chunk = conn.recv(100)
+                    if not chunk:
+                        break
+                    data += chunk
+                self.lines.append(data)
+                self.behaviour(data, conn)
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(2)
+        self.sock.close()
+
+
+@pytest.fixture
+def front():
+    made = []
+
+    def make(behaviour, config=SECURE, **kwargs):
+        sketch = SketchSocket(behaviour)
+        rest = RestFront(sketch.port, config, **kwargs).start()
+        made.append((sketch, rest))
+        return sketch, rest
+
+    yield make
+    for sketch, rest in made:
+        rest.stop()
+        sketch.close()
+
+
+def json_reply(line, conn):
+    conn.sendall(b"Status: 200\r\nContent-Type: application/json\r\n\r\n{\"echo\":\"" + line.strip() + b"\"}")
+
+
+def test_path_rules():
+    assert sketch_line("/arduino//us/0/10/?x=1") == b"us/0/10\r\n"
+    assert sketch_line("/arduino/") is None
+    assert sketch_line("/arduino") is None
+    assert sketch_line("/arduino/move/%2D60/0") == b"move/-60/0\r\n"
+    assert sketch_line("/arduino/%C3%A9") == b"\xc3\xa9\r\n"
+    with pytest.raises(ValueError):
+        sketch_line("/arduino/us%0D%0Amove")
+    with pytest.raises(LookupError):
+        sketch_line("/data/get")
+
+
+def test_reply_rules():
+    assert parse_sketch_reply(b"plain") == (200, [("Content-Type", "text/plain")], b"plain")
+    assert parse_sketch_reply(b"x\r\ny") == (200, [("Content-Type", "text/plain")], b"x\r\ny")
+    status, headers, body = parse_sketch_reply(b"Status: 201\r\nContent-Type: application/json\r\n"
+                                               b"X-Where: http://host\r\n\r\n{\"ok\":1}\r\ntail")
+    assert status == 201 and body == b"{\"ok\":1}\r\ntail"
+    assert ("Content-Type", "application/json") in headers and ("X-Where", "http") in headers
+    assert parse_sketch_reply(b"Status: 200\r\nContent-Type: text/plain") == (500, [], b"")
+    assert parse_sketch_reply(b"Status: abc\r\n\r\n") == (500, [], b"")
+
+
+def test_auth_401_403_200_hash_and_cookie(front):
+    sketch, rest = front(json_reply)
+    url = rest.url + "/arduino/status"
+    r = requests.get(url, timeout=5)
+    assert r.status_code == 401 and r.headers["WWW-Authenticate"] == 'Basic realm="arduino"'
+    assert requests.get(url, auth=("root", "wrong"), timeout=5).status_code == 403
+    assert requests.get(url, auth=("admin", "arduino"), timeout=5).status_code == 403
+    assert requests.get(url, headers={"Authorization": "Basic !!!"}, timeout=5).status_code == 403
+    r = requests.get(url, auth=("root", "arduino"), timeout=5)
+    assert r.status_code == 200 and r.json() == {"echo": "status"}
+    assert requests.get(url, auth=("root", HASH), timeout=5).status_code == 200
+    assert requests.get(url + "?username=root&password=arduino", timeout=5).status_code == 200
+    cookie = r.cookies["sysauth"]
+    assert requests.get(url, cookies={"sysauth": cookie}, timeout=5).status_code == 200
+    assert requests.get(url, cookies={"sysauth": "forged"}, timeout=5).status_code == 401
+    assert sketch.lines.count(b"status\r\n") == 4       # refused requests never reach the sketch
+
+
+def test_open_rest_needs_no_credentials(front):
+    sketch, rest = front(json_reply, config=OPEN)
+    assert requests.get(rest.url + "/arduino/us/0/3", timeout=5).json() == {"echo": "us/0/3"}
+
+
+def test_zero_segments_404_and_bad_path_400_without_the_sketch(front):
+    sketch, rest = front(json_reply)
+    auth = ("root", "arduino")
+    assert requests.get(rest.url + "/arduino//", auth=auth, timeout=5).status_code == 404
+    assert requests.get(rest.url + "/other", auth=auth, timeout=5).status_code == 404
+    r = requests.get(rest.url + "/arduino/us%0A0", auth=auth, timeout=5)
+    assert r.status_code == 400 and r.json() == {"err": 6, "name": "bad_character"}
+    assert sketch.lines == []
+
+
+def test_plain_reply_and_jsonp(front):
+    def plain(line, conn):
+        conn.sendall(b"just text")
+    sketch, rest = front(plain, config=OPEN)
+    r = requests.get(rest.url + "/arduino/x", timeout=5)
+    assert r.status_code == 200 and r.text == "just text" and r.headers["Content-Type"] == "text/plain"
+    sketch2, rest2 = front(json_reply, config=OPEN)
+    assert requests.get(rest2.url + "/arduino/x?callback=cb", timeout=5).text == 'cb({"echo":"x"})'
+
+
+def test_read_timeout_gives_500_empty(front):
+    config = RestConfig(False, HASH, 0.3)
+
+    def slow(line, conn):
+        conn.sendall(b"Status: 200\r\n")
+        time.sleep(0.8)
+
+    sketch, rest = front(slow, config=config)
+    start = time.monotonic()
+    r = requests.get(rest.url + "/arduino/status", timeout=5)
+    assert r.status_code == 500 and r.content == b""
+    assert time.monotonic() - start < 0.8
+
+
+def test_keepalive_spaces_keep_a_long_reply_alive(front):
+    config = RestConfig(False, HASH, 0.3)
+
+    def move(line, conn):
+        conn.sendall(b"Status: 200\r\nContent-Type: application/json\r\n\r\n")
+        for _ in range(4):
+            time.sleep(0.15)
+            conn.sendall(b" ")
+        conn.sendall(b"{\"move\":1,\"done\":1,\"ms\":600}")
+
+    sketch, rest = front(move, config=config)
+    r = requests.get(rest.url + "/arduino/move/0/0/0/0/100/1", timeout=5)
+    assert r.status_code == 200 and r.json() == {"move": 1, "done": 1, "ms": 600}
+
+
+def test_script_timeout_bounds_an_endless_reply(front):
+    def endless(line, conn):
+        try:
+            for _ in range(40):
+                conn.sendall(b" ")
+                time.sleep(0.05)
+        except OSError:
+            pass
+
+    sketch, rest = front(endless, config=OPEN, script_timeout=0.5)
+    start = time.monotonic()
+    assert requests.get(rest.url + "/arduino/x", timeout=5).status_code == 500
+    assert time.monotonic() - start < 1.5
+
+
+def test_no_listener_gives_500_could_not_connect():
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    with RestFront(port, OPEN) as rest:
+        r = requests.get(rest.url + "/arduino/status", timeout=5)
+    assert r.status_code == 500 and r.text.startswith("Could not connect to YunServer 111")
+
+
+def test_uci_config_of_the_project_and_bad_files(tmp_path):
+    config = load_rest_config()
+    assert config == RestConfig(True, HASH, 5.0)
+    assert config.with_password("pw").password_sha256 == password_hash("pw")
+    assert parse_uci("config arduino\n\toption a 'b c'\n\tlist l x\n\tlist l y\n") == \
+        [("arduino", None, {"a": "b c", "l": ["x", "y"]})]
+    bad = tmp_path / "arduino"
+    for text in ("option a b\n", "config arduino\n\toption secure_rest_api maybe\n",
+                 "config arduino\n\toption password short\n", "config other\n",
+                 "config arduino\n\toption secure_rest_api false\n\toption socket_timeout x\n"):
+        bad.write_text(text)
+        with pytest.raises(UciError):
+            load_rest_config(bad)
+    with pytest.raises(UciError, match="cannot read"):
+        load_rest_config(tmp_path / "missing")
+
+
+class McuServer:
+    """The MCU's BridgeServer on the pty master: N, then poll k; per client read its line with K, answer with l, j."""
+
+    def __init__(self, master, answer):
+        self.reader = FrameReader(master)
+        self.master = master
+        self.answer = answer
+        self.index = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run)
+        self.thread.start()
+
+    def call(self, payload):
+        for _ in range(20):
+            os.write(self.master, encode(self.index, payload))
+            frame = self.reader.read_frame(0.2)
+            if frame is not None and frame[0] == self.index:
+                self.index = (self.index + 1) & 0xFF
+                return frame[1]
+        raise AssertionError(f"no reply to {payload!r}")
+
+    def _run(self):
+        self.index = 0
+        os.write(self.master, encode(0, b"XX100"))
+        assert self.reader.read_frame(2) == (0, b"\x00161")
+        self.index = 1
+        assert self.call(b"N\x15\xb3127.0.0.1") == b"\x01"
+        while not self.stop.is_set():
+            got = self.call(b"k")
+            if not got:
+                time.sleep(0.01)
+                continue
+            cid, line = got[0], b""
+            while not line.endswith(b"\r\n"):
+                line += self.call(b"K" + bytes((cid, 64)))
+            self.call(b"l" + bytes((cid,)) + self.answer(line))
+            self.call(b"j" + bytes((cid,)))
+
+
+def test_whole_linux_side_over_a_pty():
+    master, slave = os.openpty()
+    import tty
+    tty.setraw(slave)
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    daemon = BridgeDaemon(slave, port_map={5555: port})
+    stop = threading.Event()
+    thread = threading.Thread(target=daemon.run, args=(stop.is_set,))
+    thread.start()
+    mcu = McuServer(master, lambda line: b"Status: 409\r\nContent-Type: application/json\r\n\r\n"
+                                         b"{\"err\":8,\"name\":\"busy\",\"line\":\"" + line.strip() + b"\"}")
+    try:
+        with RestFront(port, SECURE) as rest:
+            deadline = time.monotonic() + 5
+            while True:
+                r = requests.get(rest.url + "/arduino/US/0/10", auth=("root", "arduino"), timeout=6)
+                if r.status_code != 500 or time.monotonic() > deadline:
+                    break
+                time.sleep(0.05)                    # the MCU thread has not sent N yet
+            assert r.status_code == 409
+            assert r.json() == {"err": 8, "name": "busy", "line": "US/0/10"}
+    finally:
+        mcu.stop.set()
+        mcu.thread.join(5)
+        stop.set()
+        thread.join(2)
+        os.close(master)
+        os.close(slave)
+    assert daemon.stats["executed"] >= 6 and daemon.stats["crc_errors"] == 0

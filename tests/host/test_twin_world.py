@@ -1,0 +1,82 @@
+"""World coupling without the rig: decoded pulses → frames → the SDK's gait kinematics → the true pose."""
+
+import math
+
+import numpy as np
+import pytest
+
+from isas_crawler import gait, models, sim
+from isas_crawler.twin.rig import Pulse, Reply, Trace
+from isas_crawler.twin.world import World
+
+
+def pulses_of(frames, powered=True):
+    """The pulses a rig would decode for commanded frames: servo i rises i·2.5 ms into each 20 ms frame.
+
+    The servos keep being refreshed after the last frame; one more refresh closes it.
+    """
+    out = []
+    for t_s, widths in [*frames, (frames[-1][0] + 0.02, frames[-1][1])]:
+        for servo, width in enumerate(widths):
+            out.append(Pulse(servo, int(round(t_s * 1e6)) + 2500 * servo, width, 20000, powered, ""))
+    return out
+
+
+@pytest.fixture
+def scene():
+    return sim.load_scene(sim.default_scene_path())
+
+
+@pytest.mark.parametrize("move", [(-60, 0, 0, 0, 100, 1), (0, 60, -60, 0, 100, 2), (0, 60, 60, 0, 100, 1)])
+def test_measured_pulses_move_the_pose_as_the_gait_model_says(scene, move):
+    world = World(scene, rig=None, motion_noise=(0.0, 0.0))
+    frames = gait.commanded_trace(move)
+    expected = models.compose(np.array(scene.start, dtype=float), models.gait_displacement(frames))
+    half = len(frames) // 2
+    world.consume(pulses_of(frames[:half]))           # two polls: the seam between them must not lose motion
+    world.consume(pulses_of(frames[half:]))
+    assert np.allclose(world.true_pose, expected, atol=1e-9)
+    assert world.true_pose != tuple(scene.start)
+
+
+def test_unpowered_servos_move_nothing(scene):
+    world = World(scene, rig=None, motion_noise=(0.0, 0.0))
+    world.consume(pulses_of(gait.commanded_trace((0, 0, 0, 0, 100, 1))[:1]))
+    world.consume(pulses_of(gait.commanded_trace((-60, 0, 0, 0, 100, 1), t0=1.0), powered=False))
+    assert world.true_pose == tuple(float(v) for v in scene.start)
+
+
+def test_motion_noise_is_seeded_and_scales_with_the_step(scene):
+    frames = gait.commanded_trace((-60, 0, 0, 0, 100, 3))
+    poses = []
+    for seed in (7, 7, 8):
+        world = World(scene, rig=None, seed=seed)
+        world.consume(pulses_of(frames))
+        poses.append(world.true_pose)
+    assert poses[0] == poses[1] != poses[2]
+    clean = World(scene, rig=None, motion_noise=(0.0, 0.0))
+    clean.consume(pulses_of(frames))
+    assert math.dist(poses[0][:2], clean.true_pose[:2]) < 0.02
+
+
+def test_ranges_come_from_the_sdk_cone_casting(scene):
+    world = World(scene, rig=None)
+    cal = models.default_calibration()
+    assert world.ranges() == [sim.cast_cone(scene, scene.start, b) for b in cal.beams]
+
+
+def test_rig_reply_parsing():
+    reply = Reply.parse("ok trace n=2 now=1040512 next=1020340 lost=0 2,1000331,1500,20000,p 3,1020340,2610,20000,pH")
+    assert reply.int("now") == 1040512 and reply.values["lost"] == "0"
+    pulses = [Pulse.parse(t) for t in reply.tokens if t.count(",") == 4]
+    assert pulses == [Pulse(2, 1000331, 1500, 20000, True, ""), Pulse(3, 1020340, 2610, 20000, True, "H")]
+    assert Pulse.parse("0,5,900,20000,uL") == Pulse(0, 5, 900, 20000, False, "L")
+    assert Trace((), 1, 0, False).lost is False
+
+
+def test_edge_jitter_inside_the_dead_band_moves_nothing(scene):
+    world = World(scene, rig=None, motion_noise=(0.0, 0.0))
+    standing = gait.commanded_trace((0, 0, 0, 0, 100, 1))[-1][1]     # on the front and back feet
+    jitter = [(0.02 * i, [w + (i % 3) - 1 for w in standing]) for i in range(200)]
+    world.consume(pulses_of(jitter))
+    assert world.true_pose == tuple(float(v) for v in scene.start)
