@@ -31,7 +31,7 @@ bench: build rig
 	@$(VENV)/python tools/bench.py
 
 demo: build rig
-	@$(VENV)/python tools/demo.py
+	@$(VENV)/crawler demo
 
 flash: bootstrap
 	$(PIO) run -e yun_debian -t upload

@@ -81,8 +81,12 @@ def suite_build():
     sizes = "; ".join(line.split(":", 1)[0].replace("firmware ", "").strip() + " " +
                       line.split(":", 1)[1].split("(")[0].strip()
                       for line in out.splitlines() if line.startswith("firmware "))
+    if rc != 0:
+        return rc, 0, 1, f"firmware over its size limit ({sizes})"
+    # The rig (C, on libsimavr) is built here too: host tests of the twin's start-up look for it.
+    rc, _ = run(["make", "-s", "-C", str(ROOT / "tools" / "hil")])
     where = ", no network" if OFFLINE else ""
-    return rc, int(rc == 0), int(rc != 0), f"yun_debian build{where} + size budget ({sizes})"
+    return rc, 2 * int(rc == 0), int(rc != 0), f"yun_debian build{where} + size budget ({sizes}) + rig build"
 
 
 def pytest_suite(path, what):

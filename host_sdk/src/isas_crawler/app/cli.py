@@ -1,0 +1,217 @@
+"""`crawler sim | replay | demo | gui` (shared/specs/interfaces.md); `register(subparsers)` adds them."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+PROFILE_HELP = "forward, backward, turn_left, turn_right, step_left, step_right"
+
+
+def register(subparsers):
+    p = subparsers.add_parser(
+        "sim", help="headless simulation + FastSLAM: PNGs and metrics.json",
+        description="SimCrawler in a scene walking a route, FastSLAM live after every step. Writes map.png, "
+                    "routes.png, error.png, metrics.json and the run log to --out. With --seeds K: the median "
+                    "table over K seeds (1 particle, N with the sonar and the heuristic likelihood, start "
+                    "heading known and unknown).")
+    p.add_argument("--scene", metavar="FILE", help="scene JSON (default scenes/table.json)")
+    p.add_argument("--particles", type=int, default=1000, metavar="N", help="particles (default 1000)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--steps", type=int, metavar="K",
+                   help="walk an automatic route of K motions that keeps clear of the walls and revisits places")
+    g.add_argument("--route", metavar="FILE",
+                   help=f"route JSON ({{\"motions\": [...]}} of {PROFILE_HELP}); default: SCENE.route.json "
+                        "next to the scene if it exists, else --steps 100")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the world and the filter (default 0)")
+    p.add_argument("--seeds", type=int, metavar="K", help="run K seeds (S, S+1, …) per configuration and print "
+                                                          "the median table (written to --out/seeds.json)")
+    p.add_argument("--likelihood", choices=("sonar", "heuristic"), default="sonar",
+                   help="particle weights: the sonar range likelihood or the report's 1/(1+MSE) heuristic")
+    p.add_argument("--unknown-heading", type=float, metavar="DEG",
+                   help="the true start heading is off by up to ±DEG (seeded) and the filter starts uncertain")
+    p.add_argument("--out", metavar="DIR", default="out/sim", help="output directory (default out/sim)")
+    p.set_defaults(func=main_sim)
+
+    p = subparsers.add_parser(
+        "replay", help="FastSLAM offline over a recorded run log",
+        description="Runs FastSLAM over a run log (from crawler sim, demo, gui or any SDK run) and writes the "
+                    "same outputs as crawler sim. The true route is drawn when the log has one.")
+    p.add_argument("log", metavar="LOG", help="run log (JSON Lines)")
+    p.add_argument("--particles", type=int, default=1000, metavar="N", help="particles (default 1000)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the filter (default 0)")
+    p.add_argument("--likelihood", choices=("sonar", "heuristic"), default="sonar")
+    p.add_argument("--out", metavar="DIR", default="out/replay", help="output directory (default out/replay)")
+    p.set_defaults(func=main_replay)
+
+    p = subparsers.add_parser(
+        "demo", help="the main job: twin + default route over REST + live FastSLAM → out/demo/",
+        description="Starts the digital twin (the firmware ELF in simavr) in the default scene, walks the default "
+                    "route through REST with the SDK, runs FastSLAM live and writes out/demo/ (map.png, "
+                    "routes.png, error.png, metrics.json, run.jsonl). `make demo` builds what it needs first.")
+    p.add_argument("--out", metavar="DIR", default="out/demo", help="output directory (default out/demo)")
+    p.add_argument("--scene", metavar="FILE", help="scene JSON (default scenes/table.json)")
+    p.add_argument("--route", metavar="FILE", help="route JSON (default SCENE.route.json)")
+    p.add_argument("--steps", type=int, metavar="K", help="walk only the first K motions of the route")
+    p.add_argument("--particles", type=int, default=1000, metavar="N", help="particles (default 1000)")
+    p.add_argument("--speed", type=float, default=None, metavar="X",
+                   help="twin speed, simulated/wall time (default 4)")
+    p.add_argument("--seed", type=int, default=0, metavar="S")
+    p.add_argument("--firmware", metavar="ELF", help="firmware ELF (default .pio/build/yun_debian/firmware.elf)")
+    p.add_argument("--rig", metavar="BIN", help="hil rig binary (default build/hil/crawler-rig)")
+    p.set_defaults(func=main_demo)
+
+    p = subparsers.add_parser(
+        "gui", help="the interactive GUI: scene editor, keyboard driving, live map",
+        description="Scene editor (vertices of walls, Add Wall, Save/Load Map, Clear), Init Finish starts SLAM; "
+                    "↑ forward ↓ backward ← turn left → turn right , step left . step right queue motions, "
+                    "space executes them, Esc ends and shows the routes (written to --out). See docs/gui.md.")
+    p.add_argument("--target", default="sim", metavar="sim|twin|URL",
+                   help="sim (default), twin (the firmware in simavr), or a crawler URL (http://…, serial://…)")
+    p.add_argument("--scene", metavar="FILE", help="scene to start editing from (default scenes/table.json; "
+                                                   "'none' for an empty one)")
+    p.add_argument("--particles", type=int, default=300, metavar="N", help="particles (default 300)")
+    p.add_argument("--seed", type=int, default=0, metavar="S")
+    p.add_argument("--password", metavar="PW", help="REST password of a robot at a URL")
+    p.add_argument("--speed", type=float, default=4.0, metavar="X",
+                   help="twin speed, simulated/wall time (default 4; 1 = real time)")
+    p.add_argument("--firmware", metavar="ELF", help="firmware ELF for --target twin")
+    p.add_argument("--map-file", metavar="FILE", default="scene.json", help="file of Save Map / Load Map")
+    p.add_argument("--out", metavar="DIR", default="out/gui", help="where Esc writes figures and the run log")
+    p.add_argument("--replay", metavar="LOG", help="replay a run log in the window instead of driving a target "
+                                                   "(Init Finish starts it)")
+    p.add_argument("--script", metavar="TOKENS",
+                   help="drive the window by tokens (see docs/gui.md), e.g. 'init up up left space esc'")
+    p.set_defaults(func=main_gui)
+
+
+def _fail(cmd, msg) -> int:
+    print(f"crawler {cmd}: {msg}", file=sys.stderr)
+    return 2
+
+
+def _route_for(args, scene, scene_path):
+    from ..sim import SceneError, load_route
+    from .route import Pilot, RouteError
+    if args.steps is not None:
+        if args.steps < 1:
+            raise RouteError(f"--steps must be >= 1, got {args.steps}")
+        Pilot(scene)  # fails now, with a clear message, when the scene leaves no room to move
+        return args.steps, f"automatic route of {args.steps} motions (steered clear of the walls)"
+    route = Path(args.route) if args.route else scene_path.with_name(scene_path.stem + ".route.json")
+    if args.route or route.is_file():
+        try:
+            return load_route(route), str(route)
+        except SceneError as e:
+            raise RouteError(str(e)) from None
+    Pilot(scene)
+    return 100, "automatic route of 100 motions (steered clear of the walls)"
+
+
+def main_sim(args) -> int:
+    from ..sim import SceneError, default_scene_path, load_scene
+    from .progress import Progress
+    from .route import RouteError
+    from .runs import format_table, seed_table, simulate
+    if args.particles < 1:
+        return _fail("sim", f"--particles must be >= 1, got {args.particles}")
+    if args.seeds is not None and args.seeds < 1:
+        return _fail("sim", f"--seeds must be >= 1, got {args.seeds}")
+    scene_path = Path(args.scene) if args.scene else default_scene_path()
+    try:
+        scene = load_scene(scene_path)
+        names, route_desc = _route_for(args, scene, scene_path)
+    except (SceneError, RouteError) as e:
+        return _fail("sim", e)
+    out = Path(args.out)
+    print(f"sim: scene {scene_path}, {route_desc}, {args.particles} particles, likelihood {args.likelihood}",
+          file=sys.stderr)
+    if args.seeds:
+        progress = Progress(5 * args.seeds, "sim seeds")
+        rows = seed_table(scene, names, args.particles, args.seeds, args.seed, progress=progress)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "seeds.json").write_text(json.dumps({"scene": str(scene_path), "route": route_desc,
+                                                    "steps": names if isinstance(names, int) else len(names),
+                                                    "rows": rows}, indent=1) + "\n")
+        print(format_table(rows, names if isinstance(names, int) else len(names)))
+        print(f"written: {out / 'seeds.json'}", file=sys.stderr)
+        return 0
+    progress = Progress(names if isinstance(names, int) else len(names), "sim")
+    _, m = simulate(scene, names, args.particles, args.seed, args.likelihood, args.unknown_heading, out=out,
+                    progress=progress, title=scene.name)
+    print(_summary_line("sim", m))
+    print(f"written: {', '.join(m['files'].values())}", file=sys.stderr)
+    return 0
+
+
+def _summary_line(what, m) -> str:
+    def cm(v):
+        return "n/a" if v is None else f"{100 * v:.1f} cm"
+    return (f"{what}: {m['steps']} steps, {m['particles']} particles, error final {cm(m['final_error_m'])}, "
+            f"max {cm(m['max_error_m'])}, mean {cm(m['mean_error_m'])}, seed {m['seed']}")
+
+
+def main_replay(args) -> int:
+    from ..runlog import RunLogError
+    from ..sim import SceneError
+    from .progress import Progress
+    from .runs import ReplayError, replay
+    if args.particles < 1:
+        return _fail("replay", f"--particles must be >= 1, got {args.particles}")
+    if not Path(args.log).is_file():
+        return _fail("replay", f"no run log at {args.log}")
+    try:
+        _, m = replay(args.log, args.particles, args.seed, Path(args.out), args.likelihood,
+                      progress=Progress(1, "replay"))
+    except (RunLogError, ReplayError, SceneError) as e:
+        return _fail("replay", e)
+    print(_summary_line("replay", m))
+    if m["final_error_m"] is None:
+        print("replay: the log has no true poses (a real robot): no error figures", file=sys.stderr)
+    print(f"written: {', '.join(m['files'].values())}", file=sys.stderr)
+    return 0
+
+
+def main_demo(args) -> int:
+    from .demo import DEFAULT_SPEED, main_demo as run
+    if args.speed is None:
+        args.speed = DEFAULT_SPEED
+    if args.particles < 1:
+        return _fail("demo", f"--particles must be >= 1, got {args.particles}")
+    return run(args)
+
+
+def main_gui(args) -> int:
+    from ..sim import SceneError, default_scene_path, load_scene
+    from .window import ScriptError, parse_script, run_window
+    if args.particles < 1:
+        return _fail("gui", f"--particles must be >= 1, got {args.particles}")
+    target = args.target
+    if target not in ("sim", "twin") and "://" not in target:
+        return _fail("gui", f"--target must be sim, twin or a URL (http://HOST[:PORT], serial://DEV), got {target!r}")
+    from ..runlog import RunLogError
+    from .runs import ReplayError
+    from .targets import open_replay
+    try:
+        scene = None if args.scene == "none" else load_scene(args.scene or default_scene_path())
+        if args.script:
+            parse_script(args.script)
+        if args.replay:
+            if not Path(args.replay).is_file():
+                return _fail("gui", f"no run log at {args.replay}")
+            open_replay(args.replay)
+    except (SceneError, ScriptError, RunLogError, ReplayError) as e:
+        return _fail("gui", e)
+    if target == "twin":
+        from .targets import TargetError, check_twin_parts
+        try:
+            check_twin_parts(args.firmware)
+        except TargetError as e:
+            return _fail("gui", e)
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        return _fail("gui", "no display: the GUI needs a window system (set DISPLAY, or run under xvfb-run); "
+                            "`crawler sim` is the headless way")
+    return run_window(script=args.script, target=target, scene=scene, particles=args.particles, seed=args.seed,
+                      out=args.out, map_file=args.map_file, password=args.password, firmware=args.firmware,
+                      speed=args.speed, replay=args.replay)

@@ -1,0 +1,123 @@
+"""`crawler demo`: the project's main job, end to end through the real firmware.
+
+The twin runs the firmware ELF in simavr behind the emulated Yún in the default scene; the SDK walks the
+default route over REST (Crawler.connect(twin.url)), FastSLAM runs live after every step, the true route comes
+from the twin's world. Writes map.png, routes.png, error.png, metrics.json and the run log to `out`, and prints
+what it is doing and a summary. If the twin cannot start it says which make target builds what is missing.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..errors import CrawlerError
+from ..models import default_calibration
+from ..runlog import RunLog
+from ..sim import default_scene_path, load_route, load_scene
+from . import runs, targets
+from .controller import Controller
+from .progress import Progress
+
+DEFAULT_OUT = Path("out") / "demo"
+DEFAULT_SPEED = 4.0  # rig time / wall time: the ~110-motion route takes about 12 min of robot time
+
+
+def default_route_path(scene_path) -> Path:
+    p = Path(scene_path)
+    return p.with_name(p.stem + ".route.json")
+
+
+def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, steps=None, speed=DEFAULT_SPEED,
+             seed=0, firmware=None, rig=None, say=None, progress_stream=None) -> dict:
+    """Run the demo; returns the metrics (with the files written). Raises targets.TargetError if the twin
+    cannot start."""
+    say = say or (lambda text: print(f"demo: {text}", flush=True))
+    t_start = time.monotonic()
+    cal = default_calibration()
+    scene_path = Path(scene_path) if scene_path else default_scene_path()
+    route_path = Path(route_path) if route_path else default_route_path(scene_path)
+    scene = load_scene(scene_path)
+    names = load_route(route_path)
+    if steps is not None:
+        names = names[:max(int(steps), 0)]
+    out = Path(out)
+    elf, rig_bin = targets.check_twin_parts(firmware, rig)
+    say(f"scene {scene_path} ({len(scene.walls)} walls), route {route_path} ({len(names)} motions)")
+    say(f"starting the digital twin: {elf} in simavr ({rig_bin}), speed ×{speed:g} …")
+    out.mkdir(parents=True, exist_ok=True)
+    log = RunLog(out / runs.RUN_LOG)
+    log.write("start", target="twin", scene=scene.to_dict(), seed=seed, particles=particles, source="demo",
+              firmware=str(elf), speed=speed)
+    t0 = time.monotonic()
+    target = targets.open_twin(scene, seed, speed, elf, rig_bin, cal, log=log)
+    try:
+        twin_s = time.monotonic() - t0
+        say(f"twin up in {twin_s:.1f} s; REST at {target.twin.url}/arduino/")
+        slam = runs.make_slam(particles, cal, scene.start, scene.walls, seed=int(seed))
+        ctl = Controller(target.crawler, slam, cal, truth=target.truth, walls=scene.walls)
+        say(f"walking {len(names)} motions over REST; after each: scan (4 sonars × 10 readings), "
+            f"FastSLAM step with {particles} particles")
+        progress = Progress(len(names), "demo", stream=progress_stream)
+        t1 = time.monotonic()
+        ctl.start()
+
+        def note(c):
+            e = c.errors()
+            return f"error {100 * e[-1]:.1f} cm" if e is not None else ""
+
+        failure = None
+        try:
+            for i, name in enumerate(names):
+                ctl.run_motion(name)
+                progress.update(i + 1, note(ctl))
+        except CrawlerError as e:
+            # keep what was done: the figures and the log of the steps before the failure are still written
+            failure = f"step {ctl.steps + 1} ({names[ctl.steps]}) failed: {e}"
+            say(failure)
+        walk_s = time.monotonic() - t1
+    finally:
+        target.close()
+        log.close()
+    say("writing the figures …")
+    metrics = ctl.metrics(seed=seed, target="twin", source="demo", scene=scene.name, speed=speed,
+                          **runs.map_metrics(ctl.slam, scene.walls), twin_start_s=round(twin_s, 2),
+                          walk_s=round(walk_s, 2))
+    paths = runs.write_outputs(out, ctl, metrics, "demo")
+    paths["log"] = out / runs.RUN_LOG
+    metrics["files"] = {k: str(v) for k, v in paths.items()}
+    metrics["total_s"] = round(time.monotonic() - t_start, 2)
+    metrics["failure"] = failure
+    paths["metrics"].write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
+    return metrics
+
+
+def summary(metrics) -> str:
+    def cm(v):
+        return "n/a" if v is None else f"{100 * v:.1f} cm"
+    f = metrics["files"]
+    mq = metrics.get("map_quality")
+    return "\n".join([
+        f"demo done: {metrics['steps']} steps through the firmware in the twin, {metrics['particles']} particles",
+        f"  position error: final {cm(metrics['final_error_m'])}, max {cm(metrics['max_error_m'])}, "
+        f"mean {cm(metrics['mean_error_m'])}" + (f"; map cells right {100 * mq:.1f} %" if mq is not None else ""),
+        f"  time: {metrics['total_s']:.0f} s (twin start {metrics['twin_start_s']:.1f} s, "
+        f"walk + SLAM {metrics['walk_s']:.0f} s at twin speed ×{metrics['speed']:g})",
+        f"  pictures: {f['map']}  {f['routes']}  {f['error']}",
+        f"  metrics:  {f['metrics']}   run log: {f['log']}",
+    ])
+
+
+def main_demo(args) -> int:
+    try:
+        metrics = run_demo(args.out, args.scene, args.route, args.particles, args.steps, args.speed, args.seed,
+                           args.firmware, args.rig)
+    except targets.TargetError as e:
+        print(f"crawler demo: {e}", file=sys.stderr)
+        return 1
+    print(summary(metrics), flush=True)
+    if metrics["failure"]:
+        print(f"crawler demo: the walk stopped early: {metrics['failure']}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,268 @@
+"""Headless runs behind `crawler sim` and `crawler replay`: a crawler, a FastSLAM, a Controller, the outputs.
+
+Outputs of a run (interfaces.md): map.png, routes.png, error.png, metrics.json and the run log run.jsonl.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..models import default_calibration
+from ..runlog import RunLog, read_runlog, steps as runlog_steps
+from ..sim import Scene, SimCrawler, scene_from_dict
+from ..slam import FastSLAM, GridSpec, experiment
+from .controller import Controller
+from .plots import save_figures
+from .route import Pilot
+
+GRID_PAD_M = 0.3     # map margin around the scene: sonar hits on the outer walls stay inside the grid
+DEFAULT_MAP_M = 4.0  # side of the map around the start when no scene is known (a real robot)
+RUN_LOG = "run.jsonl"
+
+
+SCAN_SAMPLES = 10  # readings per sonar in a scan (the SDK's scan() default, the report's 10)
+
+
+def make_slam(particles, calibration=None, start=(0.0, 0.0, 0.0), walls=None, seed=None, likelihood="sonar",
+              unknown_heading=None, resolution=0.02, samples=SCAN_SAMPLES) -> FastSLAM:
+    """A FastSLAM whose map frame is the world frame of `start`; the grid covers the walls (when known).
+
+    Configured as slam.experiment configures it: a scan value is the mean of `samples` readings, so its noise is
+    a single reading's over sqrt(samples)."""
+    cal = calibration or default_calibration()
+    n_avg = math.sqrt(max(1, int(samples)))
+    noise = SimpleNamespace(sigma0=cal.sonar_noise.sigma0 / n_avg, k=cal.sonar_noise.k / n_avg)
+    grid = None
+    pts = [np.asarray(w, float).reshape(-1, 2) for w in (walls or [])]
+    if pts:
+        pts = np.concatenate(pts + [np.asarray(start[:2], float)[None]])
+        lo, hi = pts.min(0) - GRID_PAD_M, pts.max(0) + GRID_PAD_M
+        grid = GridSpec.from_extent(lo[0], lo[1], hi[0], hi[1], resolution)
+    return FastSLAM(particles, cal, noise=noise, grid=grid, size=DEFAULT_MAP_M, resolution=resolution, start=tuple(start),
+                    seed=seed, likelihood=likelihood, unknown_heading=unknown_heading)
+
+
+def walk(controller: Controller, route, progress=None, pilot_pose=None) -> list[str]:
+    """The initial scan, then every motion of a route, one SLAM step each; returns the motions walked.
+
+    route: motion names, or a Pilot that picks each motion from pilot_pose() (the true pose in a simulation)."""
+    controller.start()
+    names = []
+    steps = route.steps if isinstance(route, PilotRoute) else len(route)
+    for i in range(steps):
+        name = route.pilot.next(pilot_pose()) if isinstance(route, PilotRoute) else route[i]
+        controller.run_motion(name)
+        names.append(name)
+        if progress:
+            progress.update(i + 1)
+    return names
+
+
+@dataclasses.dataclass
+class PilotRoute:
+    """K motions chosen on the way by a route.Pilot (steered by the true pose: keeps clear of the walls even
+    though the crawler drifts; the same seed gives the same route whatever the filter does)."""
+    pilot: object
+    steps: int
+
+
+def write_outputs(out_dir, controller: Controller, metrics: dict, title="") -> dict:
+    """The three PNGs and metrics.json; returns their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = save_figures(out, controller.snapshot(), title=title)
+    paths["metrics"] = out / "metrics.json"
+    paths["metrics"].write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
+    return paths
+
+
+def map_metrics(slam: FastSLAM, walls) -> dict:
+    """The SLAM's map-quality figures (slam.experiment.map_quality) of the best particle's map against the scene
+    rasterised on the filter's grid; map_quality is the share of classified cells that are right."""
+    if not walls:
+        return {"map_quality": None}
+    scene = Scene("walls", [np.asarray(w, float) for w in walls])
+    m = experiment.map_quality(slam.best_map(), experiment.rasterise(scene, slam.grid))
+    return {"map_quality": m["map_accuracy"], **m}
+
+
+def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_heading_deg=None, out=None,
+             calibration=None, progress=None, figures=True, title="") -> tuple[Controller, dict]:
+    """One simulated run: SimCrawler in `scene` walking `route` (motion names, or an int K: K motions chosen by a
+    Pilot from the true pose), FastSLAM live; writes the outputs to `out` (and route.json, the motions walked).
+
+    unknown_heading_deg: the true start heading is off by a seeded uniform amount within ± this, and the SLAM
+    starts with that uniform prior (the report's real crawler never started at exactly 0°)."""
+    cal = calibration or default_calibration()
+    nominal = tuple(float(v) for v in scene.start)
+    uh = math.radians(unknown_heading_deg) if unknown_heading_deg else None
+    log = RunLog(Path(out) / RUN_LOG) if out is not None else None
+    crawler = SimCrawler(scene, seed=seed, calibration=cal, log=log)
+    if uh:
+        # seeded as slam.experiment does, so `crawler sim` and the SLAM's accuracy table agree run for run
+        off = float(np.random.default_rng([int(seed), 7]).uniform(-uh, uh))
+        crawler.true_pose = np.array(nominal) + np.array([0.0, 0.0, off])
+    slam = make_slam(particles, cal, nominal, scene.walls, seed=seed, likelihood=likelihood, unknown_heading=uh)
+    ctl = Controller(crawler, slam, cal, truth=lambda: crawler.true_pose, walls=scene.walls)
+    if isinstance(route, int):
+        route = PilotRoute(Pilot(scene, cal, steps=route), route)
+    t0 = time.monotonic()
+    try:
+        names = walk(ctl, route, progress, lambda: crawler.true_pose)
+    finally:
+        if log is not None:
+            log.close()
+    metrics = ctl.metrics(seed=seed, scene=scene.name, target="sim", unknown_heading_deg=unknown_heading_deg,
+                          wall_s=round(time.monotonic() - t0, 3), **map_metrics(slam, scene.walls))
+    if out is not None and figures:
+        metrics["files"] = {k: str(v) for k, v in write_outputs(out, ctl, metrics, title).items()}
+        metrics["files"]["log"] = str(Path(out) / RUN_LOG)
+        metrics["files"]["route"] = str(Path(out) / "route.json")
+        (Path(out) / "route.json").write_text(json.dumps({"scene": scene.name, "motions": names}, indent=0) + "\n")
+        (Path(out) / "metrics.json").write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
+    return ctl, metrics
+
+
+# ---- replay ------------------------------------------------------------------------------------------------
+
+class ReplayError(ValueError):
+    """A run log that cannot be replayed (no scans, unknown motions)."""
+
+
+class LogCrawler:
+    """A crawler that plays back a recorded run: each motion returns what the robot did, each scan what it
+    measured, in the recorded order, so the Controller runs exactly as it did live."""
+
+    def __init__(self, steps, profiles):
+        if not steps:
+            raise ReplayError("the run log holds no scans: nothing to replay")
+        self._steps = list(steps)
+        self._i = 0
+        self.log = None
+        if self._steps[0]["motion"] is not None:
+            raise ReplayError("the run log does not start with an initial scan (a scan before any motion)")
+        for n, s in enumerate(self._steps[1:], 1):
+            if s["motion"] not in profiles:
+                raise ReplayError(f"step {n}: motion {s['motion']!r} is not a gait profile; known: "
+                                  f"{', '.join(profiles)}")
+
+    @property
+    def motions(self) -> list:
+        return [s["motion"] for s in self._steps[1:]]
+
+    @property
+    def has_truth(self) -> bool:
+        return all(s["true_pose"] is not None for s in self._steps)
+
+    def true_pose(self):
+        """The recorded true pose of the step whose scan comes next (the controller asks just before scanning)."""
+        return self._steps[min(self._i, len(self._steps) - 1)]["true_pose"]
+
+    def initial_true_pose(self):
+        return self._steps[0]["true_pose"] if self.has_truth else None
+
+    def close(self):
+        """Nothing to release: the log was read whole."""
+
+    def scan(self):
+        step = self._steps[self._i]
+        self._i += 1
+        return step["ranges"]
+
+    def _walk(self, name):
+        nxt = self._steps[self._i]
+        if nxt["motion"] != name:
+            raise ReplayError(f"replay out of order: log has {nxt['motion']!r}, asked for {name!r}")
+        return {"done": nxt["count"]}
+
+    def __getattr__(self, name):
+        if name in ("forward", "backward", "turn_left", "turn_right", "step_left", "step_right"):
+            return lambda: self._walk(name)
+        raise AttributeError(name)
+
+
+def open_log(log_path, calibration=None):
+    """(LogCrawler, scene or None, start pose) of a run log: the scene of its first start record that has one;
+    the start is the first true pose, else the scene's start, else the origin (a real robot's map frame)."""
+    cal = calibration or default_calibration()
+    records = read_runlog(log_path)
+    scene = None
+    for r in records:
+        if r["type"] == "start" and isinstance(r.get("scene"), dict):
+            scene = scene_from_dict(r["scene"], f"{log_path}: start.scene")
+            break
+    crawler = LogCrawler(runlog_steps(records), cal.profiles)
+    start = crawler.initial_true_pose() or (scene.start if scene else (0.0, 0.0, 0.0))
+    return crawler, scene, tuple(float(v) for v in start)
+
+
+def replay(log_path, particles=1000, seed=0, out=None, likelihood="sonar", calibration=None, progress=None):
+    """SLAM over a recorded run log; returns (controller, metrics) and writes the outputs to `out`."""
+    cal = calibration or default_calibration()
+    crawler, scene, start = open_log(log_path, cal)
+    truth = crawler.true_pose if crawler.has_truth else None
+    walls = scene.walls if scene else []
+    slam = make_slam(particles, cal, tuple(start), walls, seed=seed, likelihood=likelihood)
+    ctl = Controller(crawler, slam, cal, truth=truth, walls=walls)
+    if progress:
+        progress.total = max(len(crawler.motions), 1)
+    t0 = time.monotonic()
+    walk(ctl, crawler.motions, progress)
+    metrics = ctl.metrics(seed=seed, target="replay", log=str(log_path), scene=scene.name if scene else None,
+                          wall_s=round(time.monotonic() - t0, 3), **map_metrics(slam, walls))
+    if out is not None:
+        metrics["files"] = {k: str(v) for k, v in write_outputs(out, ctl, metrics, "replay").items()}
+        (Path(out) / "metrics.json").write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
+    return ctl, metrics
+
+
+# ---- the median table over seeds (the SLAM issue's accuracy table) ----------------------------------------
+
+TABLE_KEYS = ("final_error_m", "max_error_m", "mean_error_m", "map_quality")
+
+
+def seed_table(scene, route, particles, seeds, base_seed=0, heading_deg=10.0, progress=None) -> list[dict]:
+    """Median over `seeds` runs for: 1 particle (odometry), N sonar, N heuristic, and both with the start
+    heading unknown by ±heading_deg. Returns one row per configuration."""
+    configs = [(1, "sonar", None), (particles, "sonar", None), (particles, "heuristic", None),
+               (particles, "sonar", heading_deg), (particles, "heuristic", heading_deg)]
+    rows = []
+    done = 0
+    for n, lik, hd in configs:
+        runs = []
+        for s in range(base_seed, base_seed + seeds):
+            _, m = simulate(scene, route, n, s, lik, hd, out=None)
+            runs.append(m)
+            done += 1
+            if progress:
+                progress.update(done)
+        row = {"particles": n, "likelihood": "-" if n == 1 else lik, "unknown_heading_deg": hd, "seeds": seeds}
+        for k in TABLE_KEYS:
+            vals = [m[k] for m in runs if m.get(k) is not None]
+            row[k] = statistics.median(vals) if vals else None
+        row["wall_s_per_run"] = statistics.median(m["wall_s"] for m in runs)
+        rows.append(row)
+    return rows
+
+
+def format_table(rows, steps) -> str:
+    head = (f"median over {rows[0]['seeds']} seeds, {steps} steps\n"
+            "particles  likelihood  start heading   final cm   max cm   mean cm   map ok %   s/run\n")
+
+    def cm(v):
+        return "     -" if v is None else f"{100 * v:6.1f}"
+
+    lines = []
+    for r in rows:
+        hd = "known" if not r["unknown_heading_deg"] else f"±{r['unknown_heading_deg']:g}°"
+        mq = "     -" if r["map_quality"] is None else f"{100 * r['map_quality']:6.1f}"
+        lines.append(f"{r['particles']:>9}  {r['likelihood']:>10}  {hd:>13}     {cm(r['final_error_m'])}   "
+                     f"{cm(r['max_error_m'])}    {cm(r['mean_error_m'])}     {mq}   {r['wall_s_per_run']:5.1f}")
+    return head + "\n".join(lines)

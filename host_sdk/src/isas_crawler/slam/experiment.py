@@ -1,0 +1,155 @@
+"""The report's simulated experiment: SimCrawler walks a route in a scene, FastSLAM follows it from the scans.
+
+Used by `crawler sim` and by the accuracy table in docs/slam.md (`python -m isas_crawler.slam.accuracy`).
+"""
+from __future__ import annotations
+
+import math
+import time
+from types import SimpleNamespace
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .fastslam import FastSLAM
+from .grid import FREE, OCCUPIED, UNKNOWN, GridSpec
+
+MAP_MARGIN = 0.3  # metres of map around the scene's walls
+
+
+@dataclass
+class ExperimentResult:
+    true_poses: np.ndarray  # (K + 1, 3): the start, then after every motion
+    est_poses: np.ndarray  # (K + 1, 3): the best particle's pose at each step (filtering estimate)
+    mean_poses: np.ndarray  # (K + 1, 3): the weighted mean pose at each step
+    best_path: np.ndarray  # (K + 1, 3): the final best particle's ancestry (smoothed by resampling)
+    errors: np.ndarray  # (K + 1,) metres, |est - true| in position
+    motions: list[str]
+    metrics: dict
+    grid: GridSpec
+    best_map: np.ndarray  # -1 unknown / 0 free / 1 occupied
+    truth_map: np.ndarray  # the scene rasterised: 1 a wall passes through the cell, else 0
+    slam: FastSLAM = field(repr=False)
+
+
+def rasterise(scene, grid: GridSpec) -> np.ndarray:
+    """1 where a wall segment passes through the cell, else 0 (points along each segment every res / 4)."""
+    out = np.zeros(grid.shape, dtype=np.int8)
+    for a, b in scene.segments:
+        n = max(2, int(math.ceil(np.hypot(*(b - a)) / (grid.res / 4))) + 1)
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        p = a + t * (b - a)
+        r, c = grid.world_to_cell(p[:, 0], p[:, 1])
+        ok = grid.contains(r, c)
+        out[r[ok], c[ok]] = 1
+    return out
+
+
+def _dilate(a: np.ndarray) -> np.ndarray:
+    """1 where a or one of its 8 neighbours is 1."""
+    out = a.copy()
+    p = np.pad(a, 1)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            out |= p[1 + di:p.shape[0] - 1 + di, 1 + dj:p.shape[1] - 1 + dj]
+    return out
+
+
+def map_quality(ml: np.ndarray, truth: np.ndarray) -> dict:
+    """Share of the classified cells (not unknown) that agree with the rasterised scene, and its parts.
+
+    Occupied is right within one cell of a wall (the grid's own quantisation), free is right off the walls;
+    wall recall: share of the wall cells the map has seen with an occupied cell within one cell."""
+    near = _dilate(truth)
+    known = ml != UNKNOWN
+    occ = ml == OCCUPIED
+    free = ml == FREE
+    right = (occ & (near == 1)) | (free & (truth == 0))
+    n_known = int(known.sum())
+    walls_seen = (truth == 1) & _dilate(known.astype(np.int8)).astype(bool)
+    occ_near = _dilate(occ.astype(np.int8)).astype(bool)
+    return {
+        "map_cells_known": n_known,
+        "map_accuracy": float(right.sum() / n_known) if n_known else 0.0,
+        "map_free_accuracy": float((free & (truth == 0)).sum() / max(1, int(free.sum()))),
+        "map_occupied_precision": float((occ & (near == 1)).sum() / max(1, int(occ.sum()))),
+        "map_wall_recall": float((walls_seen & occ_near).sum() / max(1, int(walls_seen.sum()))),
+    }
+
+
+def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0, likelihood: str = "sonar",
+                   unknown_heading: float | None = None, calibration=None, resolution: float = 0.02,
+                   samples: int = 10, model=None, on_step=None, average_noise: bool = True,
+                   best_by: str = "lineage") -> ExperimentResult:
+    """Walk `route` (profile names; default scenes/table.route.json) in `scene` (default scenes/table.json).
+
+    unknown_heading: the true start heading is off by an offset drawn uniformly in +-unknown_heading (from the
+    seed), and the filter's prior on it has the same width. on_step(k, sim, slam) is called after every step.
+    """
+    from .. import sim as simmod
+    from ..models import default_calibration
+
+    scene = scene if scene is not None else simmod.load_scene(simmod.default_scene_path())
+    if route is None:
+        route = simmod.load_route(simmod.SCENES_DIR / "table.route.json")
+    route = list(route)
+    cal = calibration or default_calibration()
+    crawler = simmod.SimCrawler(scene, seed=seed, calibration=cal)
+    start = np.array(scene.start, dtype=float)
+    if unknown_heading:
+        offset = np.random.default_rng([seed, 7]).uniform(-unknown_heading, unknown_heading)
+        crawler.true_pose = start + np.array([0.0, 0.0, offset])
+    xmin, ymin, xmax, ymax = scene.bounds()
+    grid = GridSpec.from_extent(xmin - MAP_MARGIN, ymin - MAP_MARGIN, xmax + MAP_MARGIN, ymax + MAP_MARGIN,
+                                resolution)
+    # each scan value is the mean of `samples` readings, so its noise is the single reading's over sqrt(samples)
+    n_avg = math.sqrt(max(1, samples)) if average_noise else 1.0
+    noise = SimpleNamespace(sigma0=cal.sonar_noise.sigma0 / n_avg, k=cal.sonar_noise.k / n_avg)
+    slam = FastSLAM(particles, cal, noise=noise, grid=grid, start=start, seed=seed, likelihood=likelihood,
+                    unknown_heading=unknown_heading, model=model, best_by=best_by)
+    t0 = time.perf_counter()
+    slam.update(crawler.scan(samples))
+    true_poses = [crawler.true_pose]
+    est = [slam.best_pose]
+    est_mean = [slam.mean_pose]
+    if on_step:
+        on_step(0, crawler, slam)
+    for k, name in enumerate(route, 1):
+        crawler.walk(name)
+        slam.step(name, crawler.scan(samples))
+        true_poses.append(crawler.true_pose)
+        est.append(slam.best_pose)
+        est_mean.append(slam.mean_pose)
+        if on_step:
+            on_step(k, crawler, slam)
+    elapsed = time.perf_counter() - t0
+    true_poses = np.array(true_poses)
+    est = np.array(est)
+    errors = np.hypot(est[:, 0] - true_poses[:, 0], est[:, 1] - true_poses[:, 1])
+    est_mean = np.array(est_mean)
+    mean_err = np.hypot(est_mean[:, 0] - true_poses[:, 0], est_mean[:, 1] - true_poses[:, 1])
+    path = slam.best_path[1:]  # [0] is the prior before the first scan
+    path_err = np.hypot(path[:, 0] - true_poses[:, 0], path[:, 1] - true_poses[:, 1])
+    ml = slam.best_map()
+    truth = rasterise(scene, grid)
+    heading_err = np.abs((est[:, 2] - true_poses[:, 2] + math.pi) % (2 * math.pi) - math.pi)
+    metrics = {
+        "particles": int(particles),
+        "steps": len(route),
+        "final_error_m": float(errors[-1]),
+        "max_error_m": float(errors.max()),
+        "mean_error_m": float(errors.mean()),
+        "seed": seed,
+        "likelihood": likelihood,
+        "unknown_heading_rad": float(unknown_heading or 0.0),
+        "final_heading_error_rad": float(heading_err[-1]),
+        "mean_pose_final_error_m": float(mean_err[-1]),
+        "mean_pose_max_error_m": float(mean_err.max()),
+        "path_max_error_m": float(path_err.max()),
+        "path_mean_error_m": float(path_err.mean()),
+        "resamples": slam.n_resamples,
+        "seconds": elapsed,
+        "scene": scene.name,
+        **map_quality(ml, truth),
+    }
+    return ExperimentResult(true_poses, est, est_mean, path, errors, route, metrics, grid, ml, truth, slam)

@@ -1,0 +1,406 @@
+"""numba kernels of the grid FastSLAM, over plain arrays. reference.py holds the obvious version of each.
+
+poses: (N, 3) float64 [x, y, theta]; maps: (N, L) int8 log-odds in 8 x 8 tiles (grid.py: a cone's cells then share
+a few cache lines, where row-major rows would cost one cache miss per row); height, width: the grid's cells; tw:
+tiles per tile row; beams: (B, 8) (beams.py); ranges: (B,) with NaN for no echo; params: the SensorModel vector.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .grid import TILE_MASK, TILE_SHIFT
+from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y
+from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_FREE_RANGE,
+                           P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
+                           P_OCC_WIDTH, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_NEW, P_W_RAND, P_W_SHORT)
+
+_EPS_A = 1e-12
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+
+@njit(cache=True)
+def tile_row(i, tw):
+    """Offset of row i's first cell in the tiled layout (tile_col(j) adds column j)."""
+    return ((i >> TILE_SHIFT) * tw << (2 * TILE_SHIFT)) + ((i & TILE_MASK) << TILE_SHIFT)
+
+
+@njit(cache=True)
+def tile_col(j):
+    return ((j >> TILE_SHIFT) << (2 * TILE_SHIFT)) + (j & TILE_MASK)
+
+
+@njit(cache=True)
+def wrap_angle(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True, parallel=True)
+def propagate(poses, eps, mean, chol):
+    """Sample the motion model in place: delta = mean + chol @ eps_i (body frame), then translate, then rotate:
+    x' = x + cos(th) dx - sin(th) dy, y' = y + sin(th) dx + cos(th) dy, th' = wrap(th + dth)."""
+    for i in prange(poses.shape[0]):
+        d0 = mean[0] + chol[0, 0] * eps[i, 0] + chol[0, 1] * eps[i, 1] + chol[0, 2] * eps[i, 2]
+        d1 = mean[1] + chol[1, 0] * eps[i, 0] + chol[1, 1] * eps[i, 1] + chol[1, 2] * eps[i, 2]
+        d2 = mean[2] + chol[2, 0] * eps[i, 0] + chol[2, 1] * eps[i, 1] + chol[2, 2] * eps[i, 2]
+        c = math.cos(poses[i, 2])
+        s = math.sin(poses[i, 2])
+        poses[i, 0] += c * d0 - s * d1
+        poses[i, 1] += s * d0 + c * d1
+        poses[i, 2] = wrap_angle(poses[i, 2] + d2)
+
+
+@njit(cache=True)
+def in_cone(dx, dy, ca, sa, tan_half, half_width, r_cap2):
+    """Cell centre at offset (dx, dy) from the sensor lies in the cone: in front, |across| <= max(along
+    tan(half), half_width) (half a cell, so a laser-narrow beam still covers one cell), and within r_cap."""
+    along = dx * ca + dy * sa
+    across = dy * ca - dx * sa
+    return along >= 0.0 and abs(across) <= max(along * tan_half, half_width) and dx * dx + dy * dy <= r_cap2
+
+
+@njit(cache=True)
+def _angle_in(a, centre, half):
+    return abs(wrap_angle(a - centre)) <= half
+
+
+@njit(cache=True)
+def cone_rows(sy, ang, tan_half, half_width, r_cap, y0, res, height):
+    """Row range [i0, i1] covering the cone (and its minimum-width strip), clipped to the grid."""
+    half = math.atan(tan_half)
+    ylo = min(0.0, r_cap * math.sin(ang - half), r_cap * math.sin(ang + half))
+    yhi = max(0.0, r_cap * math.sin(ang - half), r_cap * math.sin(ang + half))
+    if _angle_in(0.5 * math.pi, ang, half):
+        yhi = r_cap
+    if _angle_in(-0.5 * math.pi, ang, half):
+        ylo = -r_cap
+    pad = half_width / max(math.cos(half), 1e-3) + res
+    i0 = int(math.floor((sy + ylo - pad - y0) / res - 0.5))
+    i1 = int(math.ceil((sy + yhi + pad - y0) / res - 0.5))
+    return max(i0, 0), min(i1, height - 1)
+
+
+@njit(cache=True)
+def cone_setup(ca, sa, tan_half, half_width):
+    """The cone's six half-planes a dx <= c0 + c1 dy (wedge: two edges and along >= 0; strip: two sides and
+    along >= 0) as rows (kind, k0, k1): kind +1 gives dx <= k0 + k1 dy, -1 gives dx >= k0 + k1 dy, 0 means
+    feasible only where k0 + k1 dy >= 0. Done once per beam so that each row costs a few multiply-adds."""
+    t = tan_half
+    planes = ((-sa - t * ca, 0.0, -(ca - t * sa)), (sa - t * ca, 0.0, ca + t * sa), (-ca, 0.0, sa),
+              (-sa, half_width, -ca), (sa, half_width, ca), (-ca, 0.0, sa))
+    out = np.empty((6, 3))
+    for k in range(6):
+        a, c0, c1 = planes[k]
+        if a > _EPS_A:
+            out[k, 0], out[k, 1], out[k, 2] = 1.0, c0 / a, c1 / a
+        elif a < -_EPS_A:
+            out[k, 0], out[k, 1], out[k, 2] = -1.0, c0 / a, c1 / a
+        else:
+            out[k, 0], out[k, 1], out[k, 2] = 0.0, c0, c1
+    return out
+
+
+@njit(cache=True)
+def _interval(planes, k0, dy, lo, hi):
+    """Intersect [lo, hi] with the three half-planes planes[k0:k0 + 3] at row offset dy."""
+    for k in range(k0, k0 + 3):
+        v = planes[k, 1] + planes[k, 2] * dy
+        if planes[k, 0] > 0.0:
+            hi = min(hi, v)
+        elif planes[k, 0] < 0.0:
+            lo = max(lo, v)
+        elif v < 0.0:
+            hi = lo - 1.0
+    return lo, hi
+
+
+@njit(cache=True)
+def cone_cols(dy, sx, planes, r_cap, x0, res, width):
+    """Candidate columns [j0, j1] of the row at offset dy, and whether every cell needs the in_cone test.
+
+    The cone is the union of the wedge and the minimum-width strip, each convex: their row intervals are exact.
+    When the two overlap, their hull is the row's exact interval and only the two cells at each (widened) end
+    need the test; when they do not (rows near the apex of a narrow cone), every cell of the hull is tested."""
+    rem = r_cap * r_cap - dy * dy
+    if rem < 0.0:
+        return 0, -1, False
+    w = math.sqrt(rem)
+    lo, hi = _interval(planes, 0, dy, -w, w)
+    lo2, hi2 = _interval(planes, 3, dy, -w, w)
+    full = False
+    if hi < lo:
+        lo, hi = lo2, hi2
+    elif hi2 >= lo2:
+        full = lo2 > hi or lo > hi2
+        lo, hi = min(lo, lo2), max(hi, hi2)
+    if hi < lo:
+        return 0, -1, False
+    j0 = int(math.floor((sx + lo - x0) / res - 0.5))
+    j1 = int(math.ceil((sx + hi - x0) / res - 0.5))
+    return max(j0, 0), min(j1, width - 1), full
+
+
+@njit(cache=True)
+def sensor_pose(pose, beam):
+    c = math.cos(pose[2])
+    s = math.sin(pose[2])
+    return (pose[0] + c * beam[B_X] - s * beam[B_Y], pose[1] + s * beam[B_X] + c * beam[B_Y],
+            pose[2] + beam[B_ANGLE])
+
+
+@njit(cache=True)
+def band_half_width(z, beam, params):
+    return max(params[P_BAND_MIN], params[P_BAND_K] * (beam[B_SIGMA0] + beam[B_K] * z))
+
+
+@njit(cache=True)
+def occupied_increment(z, tan_half, res, params):
+    """l_occ spread over the arc: one of the arc's cells is the echo, so each gets l_occ * min(1, w / arc width),
+    w = max(occ_width, res) (at least one int8 step); a beam no wider than a cell keeps the full l_occ."""
+    arc = 2.0 * z * tan_half
+    w = max(params[P_OCC_WIDTH], res)
+    return int(params[P_Q_OCC]) if arc <= w else max(1, int(round(params[P_Q_OCC] * w / arc)))
+
+
+@njit(cache=True)
+def _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_cap, x0, y0, res):
+    """Any cell with q > 0 in the cone up to r_cap (stops at the first row holding one)."""
+    hw = 0.5 * res
+    r_cap2 = r_cap * r_cap
+    i0, i1 = cone_rows(sy, math.atan2(sa, ca), t, hw, r_cap, y0, res, height)
+    planes = cone_setup(ca, sa, t, hw)
+    for i in range(i0, i1 + 1):
+        dy = y0 + (i + 0.5) * res - sy
+        j0, j1, full = cone_cols(dy, sx, planes, r_cap, x0, res, width)
+        row = tile_row(i, tw)
+        e0 = j1 + 1 if full else j0 + 2  # cells [e0, e1] are inside for sure (cone_cols)
+        e1 = j1 - 2
+        m = 0
+        for j in range(e0, e1 + 1):
+            m = max(m, cells[row + tile_col(j)])
+        if m > 0:
+            return True
+        for j in range(j0, min(e0, j1 + 1)):
+            if cells[row + tile_col(j)] > 0 and in_cone(x0 + (j + 0.5) * res - sx, dy, ca, sa, t, hw, r_cap2):
+                return True
+        for j in range(max(e1 + 1, e0), j1 + 1):
+            if cells[row + tile_col(j)] > 0 and in_cone(x0 + (j + 0.5) * res - sx, dy, ca, sa, t, hw, r_cap2):
+                return True
+    return False
+
+
+@njit(cache=True)
+def beam_update(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode):
+    """One beam on one particle's map, in one pass over its cone: reads each cell's old value for the likelihood,
+    then applies the inverse sonar model. Returns (log-likelihood (mode sonar, else 0), sum of squared changes of
+    p(m_i), cells changed) -- the last two feed the heuristic weight.
+
+    Likelihood: log p(z | map, pose), the mixture of sensor_model.SensorModel; the same as
+    reference.beam_log_likelihood on the map before this beam, followed by reference.beam_map_update."""
+    sx, sy, ang = sensor_pose(pose, beam)
+    ca = math.cos(ang)
+    sa = math.sin(ang)
+    t = beam[B_TAN_HALF]
+    r_max = beam[B_MAX]
+    hw = 0.5 * res
+    want_ll = mode == MODE_SONAR
+    heuristic = mode == MODE_HEURISTIC
+    q_free = int(params[P_Q_FREE])
+    q_max = int(params[P_Q_MAX])
+    no_echo = math.isnan(z) or z >= r_max
+    ll = 0.0
+    sigma_e = 1.0
+    b = 0.0
+    if no_echo:
+        if want_ll:
+            hit = _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_max, x0, y0, res)
+            ll = params[P_TEMPER] * math.log(params[P_P_NOECHO_OBSTACLE] if hit else params[P_P_NOECHO_CLEAR])
+        r_free = min(params[P_NOECHO_FREE_RANGE], r_max)
+        q_occ = 0
+        band_lo2 = 1.0
+        band_hi2 = -1.0
+        r_ll2 = -1.0
+        r_cap = r_free
+    else:
+        sigma = beam[B_SIGMA0] + beam[B_K] * z
+        sigma_e = math.sqrt(sigma * sigma + 0.25 * res * res)
+        b = band_half_width(z, beam, params)
+        r_free = min(z - b, params[P_FREE_RANGE])
+        q_occ = occupied_increment(z, t, res, params)
+        band_lo2 = max(z - b, 0.0) ** 2
+        band_hi2 = (z + b) ** 2
+        r_ll = min(r_max, z + params[P_CAP_K] * sigma_e)
+        r_ll2 = r_ll * r_ll if want_ll else -1.0
+        r_cap = max(r_ll, z + b) if want_ll else z + b
+    if r_cap <= 0.0:
+        return ll, 0.0, 0
+    r_free2 = r_free * r_free if r_free > 0.0 else -1.0
+    r_cap2 = r_cap * r_cap
+    z_min2 = math.inf
+    n_band = 0
+    n_known = 0
+    sq = 0.0
+    n = 0
+    i0, i1 = cone_rows(sy, ang, t, hw, r_cap, y0, res, height)
+    planes = cone_setup(ca, sa, t, hw)
+    for i in range(i0, i1 + 1):
+        dy = y0 + (i + 0.5) * res - sy
+        dy2 = dy * dy
+        j0, j1, full = cone_cols(dy, sx, planes, r_cap, x0, res, width)
+        row = tile_row(i, tw)
+        e0 = j1 + 1 if full else j0 + 2  # cells [e0, e1] are inside for sure (cone_cols)
+        e1 = j1 - 2
+        for j in range(j0, j1 + 1):
+            dx = x0 + (j + 0.5) * res - sx
+            if j < e0 or j > e1:
+                if not in_cone(dx, dy, ca, sa, t, hw, r_cap2):
+                    continue
+            r2 = dx * dx + dy2
+            c = row + tile_col(j)
+            old = np.int64(cells[c])
+            if r2 < r_free2:  # the bulk of the cone: free space, never in the band
+                if old > 0 and r2 < z_min2:
+                    z_min2 = r2
+                new = max(old + q_free, -q_max)
+                cells[c] = new
+                if heuristic:
+                    d = prob[new + 128] - prob[old + 128]
+                    sq += d * d
+                    n += 1
+                continue
+            in_band = band_lo2 <= r2 <= band_hi2
+            if r2 <= r_ll2:
+                if old > 0 and r2 < z_min2:
+                    z_min2 = r2
+                if in_band:
+                    n_band += 1
+                    if old != 0:
+                        n_known += 1
+            if not in_band:
+                continue
+            new = min(max(old + q_occ, -q_max), q_max)
+            cells[c] = new
+            if heuristic:
+                d = prob[new + 128] - prob[old + 128]
+                sq += d * d
+                n += 1
+    if want_ll and not no_echo:
+        ll = params[P_TEMPER] * math.log(range_likelihood(z, math.sqrt(z_min2), n_band, n_known, sigma_e, b, r_max,
+                                                          params))
+    return ll, sq, n
+
+
+@njit(cache=True)
+def range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params):
+    """p(z | z*) of sensor_model.SensorModel: hit around z*, unexplored band, short return, random reading."""
+    p = params[P_W_RAND] / r_max
+    if z_min < math.inf:
+        u = (z - z_min) / sigma_e
+        p += params[P_W_HIT] * math.exp(-0.5 * u * u) / (_SQRT_2PI * sigma_e)
+    if z < z_min - b:
+        unknown = 1.0 if n_band == 0 else (n_band - n_known) / n_band
+        p += params[P_W_NEW] * unknown / (_SQRT_2PI * sigma_e)
+    if z < z_min:
+        lam = params[P_LAMBDA_SHORT]
+        p += params[P_W_SHORT] * lam * math.exp(-lam * z) / (1.0 - math.exp(-lam * z_min))
+    return p
+
+
+@njit(cache=True, parallel=True)
+def scan_update(maps, height, width, tw, poses, beams, ranges, params, x0, y0, res, mode, prob, loglik):
+    """One scan for every particle (parallel over particles), beam by beam: each beam's likelihood on the map as
+    the earlier beams of this scan left it, then its map update. mode sonar: loglik = sum of the beams' log p;
+    heuristic: the report's log(1 / (1 + MSE of the map change)); map-only: 0."""
+    for p in prange(maps.shape[0]):
+        cells = maps[p]
+        pose = poses[p]
+        ll = 0.0
+        sq = 0.0
+        n = 0
+        for k in range(beams.shape[0]):
+            a, s, c = beam_update(cells, height, width, tw, pose, beams[k], ranges[k], params, x0, y0, res, prob,
+                                  mode)
+            ll += a
+            sq += s
+            n += c
+        if mode == MODE_HEURISTIC:
+            ll = -math.log(1.0 + (sq / n if n > 0 else 0.0))
+        loglik[p] = ll
+
+
+@njit(cache=True)
+def normalise_log_weights(logw):
+    """Weights w_i = exp(l_i - max) / sum: exact in log space."""
+    m = -math.inf
+    for v in logw:
+        m = max(m, v)
+    w = np.empty_like(logw)
+    s = 0.0
+    for i in range(logw.shape[0]):
+        w[i] = math.exp(logw[i] - m)
+        s += w[i]
+    for i in range(logw.shape[0]):
+        w[i] /= s
+    return w
+
+
+@njit(cache=True)
+def effective_sample_size(w):
+    """Normalised effective sample size 1 / (N sum w_i^2) of normalised weights, in [1/N, 1]."""
+    s = 0.0
+    for v in w:
+        s += v * v
+    return 1.0 / (w.shape[0] * s)
+
+
+@njit(cache=True)
+def systematic_resample(w, u0):
+    """Low-variance resampling (Thrun et al., Probabilistic Robotics, table 4.4): one uniform u0 in [0, 1),
+    pointers (u0 + k) / N through the cumulative weights. Returns sorted ancestor indices."""
+    n = w.shape[0]
+    idx = np.empty(n, dtype=np.int64)
+    c = w[0]
+    i = 0
+    for k in range(n):
+        u = (u0 + k) / n
+        while u > c and i < n - 1:
+            i += 1
+            c += w[i]
+        idx[k] = i
+    return idx
+
+
+@njit(cache=True)
+def plan_copies(idx):
+    """In-place resampling plan: every drawn particle keeps its own slot; its extra copies go into the slots of
+    particles not drawn. Returns parent (parent[k] = slot k's source) and the (src, dst) pairs to copy."""
+    n = idx.shape[0]
+    count = np.zeros(n, dtype=np.int64)
+    for k in range(n):
+        count[idx[k]] += 1
+    parent = np.arange(n)
+    free = np.empty(n, dtype=np.int64)
+    n_free = 0
+    for k in range(n):
+        if count[k] == 0:
+            free[n_free] = k
+            n_free += 1
+    src = np.empty(n_free, dtype=np.int64)
+    dst = np.empty(n_free, dtype=np.int64)
+    f = 0
+    for k in range(n):
+        for _ in range(count[k] - 1):
+            src[f] = k
+            dst[f] = free[f]
+            parent[free[f]] = k
+            f += 1
+    return parent, src, dst
+
+
+@njit(cache=True, parallel=True)
+def copy_maps(maps, src, dst):
+    """maps[dst[k]] = maps[src[k]]; sources are never destinations (plan_copies), so this is safe in parallel."""
+    for k in prange(src.shape[0]):
+        maps[dst[k]] = maps[src[k]]

@@ -1,0 +1,92 @@
+"""Parameters of the inverse sonar model (map update) and of the range likelihood (particle weights).
+
+Both are packed into one float vector for the kernels; the P_* constants name its slots.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .grid import LOG_ODDS_STEP, Q_MAX, log_odds_to_q
+
+(P_Q_OCC, P_Q_FREE, P_Q_MAX, P_FREE_RANGE, P_NOECHO_FREE_RANGE, P_BAND_MIN, P_BAND_K, P_W_HIT, P_W_NEW,
+ P_W_SHORT, P_W_RAND, P_P_NOECHO_OBSTACLE, P_P_NOECHO_CLEAR, P_LAMBDA_SHORT, P_CAP_K, P_TEMPER, P_OCC_WIDTH,
+ P_COUNT) = range(18)
+
+MODE_SONAR, MODE_HEURISTIC, MODE_MAP_ONLY = 0, 1, 2
+LIKELIHOODS = {"sonar": MODE_SONAR, "heuristic": MODE_HEURISTIC}
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Moravec-Elfes style inverse model over the cone plus a beam-mixture likelihood.
+
+    Inverse model, per reading z (metres) of a beam with noise sigma(z):
+      band half-width b = max(band_min, band_k * sigma(z));
+      cells in the cone with r < min(z - b, free_range) get l_free; cells with |r - z| <= b get
+      l_occ * min(1, max(occ_width, res) / arc width) (the echo came from one of the arc's cells, Moravec-Elfes'
+      "somewhere occupied"), so a wide sonar arc at long range marks each cell weakly and free space carves it;
+      a no-echo (or max-range) reading gives no occupied evidence, only l_free up to noecho_free_range.
+    Likelihood p(z | map, pose), z* = range to the nearest occupied cell (q > 0) in the cone:
+      p = w_hit N(z; z*, sigma_e) + w_new u N(0; 0, sigma_e) [z < z* - b] + w_short lambda e^(-lambda z) / (1 - e^(-lambda z*)) [z < z*]
+          + w_rand / R,  sigma_e^2 = sigma(z)^2 + (res / 2)^2, u = share of unknown cells in the band at z,
+      no echo: p_noecho_obstacle if some occupied cell lies in the cone, else p_noecho_clear.
+    temper (<= 1) flattens the log-likelihood because neighbouring readings are not independent.
+    """
+
+    l_occ: float = 0.85
+    l_free: float = -0.40
+    free_range: float = 2.0
+    noecho_free_range: float = 0.6
+    band_min: float = 0.01
+    band_k: float = 1.0
+    w_hit: float = 0.80
+    w_new: float = 0.40
+    w_short: float = 0.05
+    w_rand: float = 0.05
+    p_noecho_obstacle: float = 0.10
+    p_noecho_clear: float = 0.90
+    lambda_short: float = 1.0
+    cap_k: float = 5.0
+    temper: float = 0.5
+    occ_width: float = 0.03
+
+    def __post_init__(self):
+        if not (self.l_occ > 0 and self.l_free < 0):
+            raise ValueError("l_occ must be > 0 and l_free < 0")
+        for name in ("w_hit", "w_new", "w_short", "w_rand", "p_noecho_obstacle", "p_noecho_clear"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must lie in [0, 1]")
+        if self.w_rand <= 0 or self.p_noecho_obstacle <= 0 or self.p_noecho_clear <= 0:
+            raise ValueError("w_rand, p_noecho_obstacle, p_noecho_clear must be > 0 (no zero likelihoods)")
+        if not 0 < self.temper <= 1:
+            raise ValueError("temper must lie in (0, 1]")
+        if self.occ_width <= 0:
+            raise ValueError("occ_width must be > 0")
+        if self.band_min <= 0 or self.free_range < 0 or self.noecho_free_range < 0 or self.lambda_short <= 0:
+            raise ValueError("band_min, lambda_short must be > 0, free ranges >= 0")
+
+    def vector(self) -> np.ndarray:
+        v = np.zeros(P_COUNT, dtype=np.float64)
+        v[P_Q_OCC] = log_odds_to_q(self.l_occ)
+        v[P_Q_FREE] = log_odds_to_q(self.l_free)
+        v[P_Q_MAX] = Q_MAX
+        v[P_FREE_RANGE] = self.free_range
+        v[P_NOECHO_FREE_RANGE] = self.noecho_free_range
+        v[P_BAND_MIN] = self.band_min
+        v[P_BAND_K] = self.band_k
+        v[P_W_HIT] = self.w_hit
+        v[P_W_NEW] = self.w_new
+        v[P_W_SHORT] = self.w_short
+        v[P_W_RAND] = self.w_rand
+        v[P_P_NOECHO_OBSTACLE] = self.p_noecho_obstacle
+        v[P_P_NOECHO_CLEAR] = self.p_noecho_clear
+        v[P_LAMBDA_SHORT] = self.lambda_short
+        v[P_CAP_K] = self.cap_k
+        v[P_TEMPER] = self.temper
+        v[P_OCC_WIDTH] = self.occ_width
+        return v
+
+
+__all__ = ["SensorModel", "LOG_ODDS_STEP", "MODE_SONAR", "MODE_HEURISTIC", "MODE_MAP_ONLY", "LIKELIHOODS"]

@@ -1,0 +1,174 @@
+// The executor and the background work over the host HAL: what every command does, the busy rule,
+// where a MOVE's reply goes (console or REST), STOP, and the hardware error paths.
+#include <gtest/gtest.h>
+#include <deque>
+#include <string>
+#include "app.h"
+#include "config.h"
+#include "gait.h"
+#include "hal_host.h"
+#include "imu.h"
+#include "servo.h"
+#include "sonar.h"
+#include "twi_host.h"
+
+static std::deque<uint8_t> usb_in;
+static std::string usb_out;
+static int16_t usb_read(void) {
+  if (usb_in.empty()) return -1;
+  uint8_t b = usb_in.front();
+  usb_in.pop_front();
+  return b;
+}
+static void usb_write(const uint8_t *b, uint16_t n) { usb_out.append((const char *)b, n); }
+
+struct Answer {
+  uint16_t status;
+  std::string json;
+};
+
+static Answer call(uint8_t origin, const std::string &text) {
+  LineBuffer lb;
+  line_reset(&lb);
+  uint8_t st = LINE_MORE;
+  for (char c : text + "\n") st = line_feed(&lb, (uint8_t)c);
+  char buf[300];
+  Reply r;
+  reply_init(&r, buf, sizeof buf);
+  uint16_t status = app_exec(origin, &lb, st, &r);
+  EXPECT_FALSE(r.overflow);
+  return {status, std::string(buf, r.len)};
+}
+
+class App : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    hal_host_reset();
+    twi_host_reset();
+    gait_stop(0);
+    servo_init();
+    imu_init();
+    sonar_reset();
+    usb_in.clear();
+    usb_out.clear();
+    app_init(usb_read, usb_write, false);
+  }
+  // Frames of the servo ISR, each followed by the main loop's background work.
+  void frames(int n) {
+    for (int i = 0; i < n; i++) {
+      servo_frame();
+      hal_host_advance(SERVO_FRAME_US);
+      app_background();
+    }
+  }
+  void type(const std::string &s) {
+    usb_in.insert(usb_in.end(), s.begin(), s.end());
+    app_background();
+  }
+};
+
+TEST_F(App, SonarReadingsAndNull) {
+  hal_host.sonar[1].width_us = 2403;  // 412 mm
+  EXPECT_EQ(call(ORIGIN_USB, "US,1,3").json, "{\"us\":1,\"mm\":[412,412,412]}");
+  hal_host.sonar[1].present = false;
+  EXPECT_EQ(call(ORIGIN_USB, "us/1").json, "{\"us\":1,\"mm\":[null]}");
+}
+
+TEST_F(App, EchoStuckIsAnErrorAndTheLastError) {
+  hal_host.sonar[2].stuck = true;
+  Answer a = call(ORIGIN_REST, "us/2/5");
+  EXPECT_EQ(a.status, 424);
+  EXPECT_EQ(a.json, "{\"err\":9,\"name\":\"echo_stuck\"}");
+  EXPECT_NE(call(ORIGIN_USB, "STATUS").json.find(",\"err\":9}"), std::string::npos);
+}
+
+TEST_F(App, ImuErrorsAndReading) {
+  twi_host.present = false;
+  Answer a = call(ORIGIN_USB, "IMU");
+  EXPECT_EQ(a.status, 424);
+  EXPECT_EQ(a.json, "{\"err\":10,\"name\":\"imu_absent\"}");
+  twi_host.present = true;
+  twi_host.regs[0x3F] = 0x40;  // az = 16384: 1 g
+  EXPECT_EQ(call(ORIGIN_USB, "imu").json,
+            "{\"ax_mg\":0,\"ay_mg\":0,\"az_mg\":1000,\"gx_cdps\":0,\"gy_cdps\":0,\"gz_cdps\":0,\"temp_cC\":3653}");
+}
+
+TEST_F(App, ServoSetThenRamps) {
+  EXPECT_EQ(call(ORIGIN_USB, "SERVO,2,1600").json, "{\"servo\":2,\"us\":1600}");
+  EXPECT_EQ(call(ORIGIN_USB, "SERVO,2").json, "{\"servo\":2,\"us\":1500}");  // not there yet
+  frames(5);
+  EXPECT_EQ(call(ORIGIN_USB, "SERVO,2").json, "{\"servo\":2,\"us\":1600}");
+  EXPECT_EQ(call(ORIGIN_USB, "SERVO,2,2001").status, 400);  // beyond SERVO2_MAX_US
+}
+
+TEST_F(App, ConsoleModeKeptInEeprom) {
+  EXPECT_EQ(app_stored_console(), 0);  // erased EEPROM
+  EXPECT_EQ(call(ORIGIN_USB, "CONSOLE,1").json, "{\"console\":1,\"active\":0}");
+  EXPECT_EQ(hal_host.eeprom[EEPROM_CONSOLE_ADDR], EEPROM_CONSOLE_MAGIC | 1);
+  EXPECT_EQ(app_stored_console(), 1);
+  hal_host.eeprom_fails = true;
+  Answer a = call(ORIGIN_USB, "CONSOLE,0");
+  EXPECT_EQ(a.status, 424);
+  EXPECT_EQ(a.json, "{\"err\":13,\"name\":\"eeprom_write\"}");
+  EXPECT_EQ(call(ORIGIN_USB, "CONSOLE").json, "{\"console\":1,\"active\":0}");
+}
+
+TEST_F(App, MoveOnTheUsbConsoleRepliesWhenDone) {
+  type("MOVE,-60,0,0,0,100,1\n");
+  EXPECT_EQ(usb_out, "");
+  type("US,0\n");  // refused while the legs move
+  EXPECT_EQ(usb_out, "{\"err\":8,\"name\":\"busy\"}\n");
+  usb_out.clear();
+  type("STATUS\n");
+  EXPECT_NE(usb_out.find("\"gait\":\"moving\""), std::string::npos);
+  usb_out.clear();
+  frames(400);
+  EXPECT_EQ(usb_out, "{\"move\":1,\"done\":1,\"ms\":3800}\n");
+  EXPECT_EQ(servo_pos_us(SERVO_BIG_FOOT), servo_half_pct_to_us(SERVO_BIG_FOOT, 40));
+}
+
+TEST_F(App, StopMidGaitAnswersBoth) {
+  type("MOVE,100,100,100,0,100,5\n");
+  frames(30);
+  type("STOP\n");
+  EXPECT_EQ(usb_out.substr(0, 29), "{\"stop\":true,\"was\":\"moving\"}\n");
+  frames(1);
+  EXPECT_EQ(usb_out.substr(29), "{\"move\":5,\"done\":0,\"ms\":600,\"stopped\":true}\n");
+  uint16_t held = servo_pos_us(SERVO_HEIGHT);
+  frames(20);
+  EXPECT_EQ(servo_pos_us(SERVO_HEIGHT), held);
+  usb_out.clear();
+  type("STOP\n");
+  EXPECT_EQ(usb_out, "{\"stop\":true,\"was\":\"idle\"}\n");
+}
+
+TEST_F(App, RestMoveIsDeferredToTheServer) {
+  Answer a = call(ORIGIN_REST, "move/0/0/0/0/0/1");
+  EXPECT_EQ(a.status, EXEC_DEFERRED);
+  EXPECT_EQ(a.json, "");
+  char buf[64];
+  Reply r;
+  reply_init(&r, buf, sizeof buf);
+  EXPECT_FALSE(app_rest_done(&r));
+  EXPECT_EQ(call(ORIGIN_REST, "move/0/0/0/0/0/1").status, 409);  // one gait at a time
+  frames(200);
+  EXPECT_EQ(usb_out, "");  // not the console's move
+  ASSERT_TRUE(app_rest_done(&r));
+  EXPECT_EQ(std::string(buf, r.len), "{\"move\":1,\"done\":1,\"ms\":2500}");
+  EXPECT_FALSE(app_rest_done(&r));  // once
+}
+
+TEST_F(App, LineErrorsAndUnknownCommands) {
+  Answer a = call(ORIGIN_REST, std::string(64, 'A'));
+  EXPECT_EQ(a.status, 413);
+  EXPECT_EQ(a.json, "{\"err\":5,\"name\":\"line_too_long\"}");
+  EXPECT_EQ(call(ORIGIN_REST, "digital/13").status, 404);
+  EXPECT_EQ(call(ORIGIN_USB, "").json, "{\"err\":7,\"name\":\"empty_command\"}");
+}
+
+TEST_F(App, StatusReportsThePose) {
+  std::string s = call(ORIGIN_USB, "status").json;
+  EXPECT_EQ(s.rfind("{\"fw\":\"" FW_VERSION "\",\"up_ms\":", 0), 0u);
+  EXPECT_NE(s.find("\"reset\":\"power\",\"ram_free\":1000,\"gait\":\"idle\",\"servo_us\":[1500,1500,1500,1500]"),
+            std::string::npos);
+}

@@ -1,0 +1,86 @@
+"""`crawler demo` and `crawler gui --target twin` through the real firmware: they need the ELF (`make build`) and the
+hil rig (`make rig`), which `make test` builds before the suites; without them the demo's clear error is tested."""
+import json
+import subprocess
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from isas_crawler.app.gui import GuiLogic
+from isas_crawler.app.targets import DEFAULT_ELF, DEFAULT_RIG
+from isas_crawler.runlog import read_runlog, steps as runlog_steps
+from isas_crawler.sim import default_scene_path, load_scene
+
+ROOT = Path(__file__).resolve().parents[2]
+CRAWLER = str(ROOT / ".venv" / "bin" / "crawler")
+
+
+def need_twin_parts():
+    assert DEFAULT_ELF.is_file(), f"{DEFAULT_ELF} missing: run `make build` (make test does)"
+    assert DEFAULT_RIG.is_file(), f"{DEFAULT_RIG} missing: run `make rig` (make test does)"
+
+
+def test_demo_short_run_through_the_twin(tmp_path):
+    need_twin_parts()
+    out = tmp_path / "demo"
+    r = subprocess.run([CRAWLER, "demo", "--steps", "3", "--particles", "200", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    # it says what it does, then the summary
+    for text in ("demo: starting the digital twin", "demo: twin up in", "demo: walking 3 motions over REST",
+                 "demo done: 3 steps", "pictures:"):
+        assert text in r.stdout, text
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["steps"] == 3 and m["particles"] == 200 and m["target"] == "twin" and m["failure"] is None
+    assert 0 <= m["final_error_m"] <= m["max_error_m"] < 0.05
+    for f in ("map.png", "routes.png", "error.png", "run.jsonl"):
+        assert (out / f).stat().st_size > 1000, f
+    recs = read_runlog(out / "run.jsonl")
+    steps = runlog_steps(recs)
+    route = json.loads((ROOT / "scenes" / "table.route.json").read_text())["motions"][:3]
+    assert [s["motion"] for s in steps] == [None] + route
+    # the true route comes from the twin's world, moved by the servo pulses the firmware produced
+    true = np.array([s["true_pose"] for s in steps])
+    start = np.array(load_scene(default_scene_path()).start)
+    np.testing.assert_allclose(true[0], start, atol=0.01)  # the start-up pulses may nudge it a little
+    assert np.all(np.abs(true[1:] - true[:-1]).sum(axis=1) > 0.005)  # every MOVE moved the crawler
+    # the commands went over REST to the firmware and came back as its replies
+    assert any(r["type"] == "command" and r["line"].startswith("MOVE") for r in recs)
+    assert sum(r["type"] == "scan" for r in recs) == 4
+
+
+def test_demo_without_the_firmware_says_which_make_target(tmp_path):
+    r = subprocess.run([CRAWLER, "demo", "--firmware", str(tmp_path / "none.elf"), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert r.returncode == 1 and "make build" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_gui_logic_drives_the_firmware_in_the_twin(tmp_path):
+    need_twin_parts()
+    g = GuiLogic(Figure(figsize=(12.5, 7.5)), target="twin", scene=load_scene(default_scene_path()),
+                 particles=100, out=tmp_path / "out", speed=4.0)
+    try:
+        g.on_button("Init Finish")
+        g.on_key("up")
+        g.on_key("left")
+        g.on_key(" ")  # pressed while the twin starts: runs once it is up
+        g.wait_idle(90)
+        assert g.mode == "slam" and g.snapshot.step == 2, g.messages
+        d = g.figure_data()
+        world_route = np.array(g.target.twin.world.route)
+        assert len(d["true_route"]) == 3
+        np.testing.assert_allclose(d["true_route"][-1], world_route[-1][:2])
+        assert np.hypot(*(d["true_route"][1] - d["true_route"][0])) > 0.01  # forward moved the true pose
+        assert d["error_cm"].max() < 5.0
+        g.on_key("escape")
+        g.wait_idle(30)
+        assert g.mode == "ended" and (tmp_path / "out" / "map.png").is_file()
+    finally:
+        g.close()
+    assert g.target is None  # the twin was stopped

@@ -1,0 +1,177 @@
+"""FastSLAM as a whole: numba against the reference filter, determinism, frames, resampling, bad input."""
+import math
+from types import SimpleNamespace as NS
+
+import numpy as np
+import pytest
+
+from isas_crawler.models import SONAR_BEAMS, SonarNoise
+from isas_crawler.slam import FastSLAM, GridSpec
+
+NOISE = SonarNoise(0.003, 0.01)
+COV = np.diag([0.003 ** 2, 0.002 ** 2, 0.012 ** 2])
+FORWARD = ((0.03, 0.0, 0.0), COV)
+BACKWARD = ((-0.03, 0.0, 0.0), COV)
+TURN = ((0.0, 0.0, 0.3), np.diag([0.003 ** 2, 0.003 ** 2, 0.03 ** 2]))
+BOX = [((0.0, 0.0), (1.6, 0.0)), ((1.6, 0.0), (1.6, 1.2)), ((1.6, 1.2), (0.0, 1.2)), ((0.0, 1.2), (0.0, 0.0)),
+       ((0.74, 0.54), (0.86, 0.54)), ((0.86, 0.54), (0.86, 0.66))]
+
+
+def scans(n, seed=0, shuttle=False):
+    """A synthetic walk with cone ranges to BOX: forward along x with a turn every 8 steps, or (shuttle) 15 steps
+    forward and 15 back, again and again, so that it revisits what it mapped."""
+    from isas_crawler.sim import cast_cone, scene_from_dict
+    scene = scene_from_dict({"walls": [[list(a), list(b)] for a, b in BOX]})
+    rng = np.random.default_rng(seed)
+    pose = np.array([0.5, 0.3, 0.0])
+    out = []
+    for k in range(n):
+        if shuttle:
+            motion = FORWARD if (k // 15) % 2 == 0 else BACKWARD
+        else:
+            motion = TURN if k % 8 == 7 else FORWARD
+        d = np.asarray(motion[0]) + rng.multivariate_normal(np.zeros(3), motion[1])
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        pose = np.array([pose[0] + c * d[0] - s * d[1], pose[1] + s * d[0] + c * d[1], pose[2] + d[2]])
+        z = [cast_cone(scene, pose, b) for b in SONAR_BEAMS]
+        out.append((motion, [None if r is None else r + rng.normal(0, NOISE.sigma(r)) for r in z], pose))
+    return out
+
+
+def make(n=30, seed=3, **kw):
+    kw.setdefault("grid", GridSpec.from_extent(-0.2, -0.2, 1.8, 1.4, 0.02))
+    return FastSLAM(n, beams=SONAR_BEAMS, noise=NOISE, start=(0.5, 0.3, 0.0), seed=seed, **kw)
+
+
+def run(slam, walk):
+    slam.update(walk[0][1])
+    for motion, z, _ in walk[1:]:
+        slam.step(motion, z)
+    return slam
+
+
+@pytest.mark.parametrize("likelihood", ["sonar", "heuristic"])
+def test_numba_filter_equals_reference_filter(likelihood):
+    walk = scans(12)
+    a = run(make(12, likelihood=likelihood), walk)
+    b = run(make(12, likelihood=likelihood, backend="reference"), walk)
+    assert a.n_resamples == b.n_resamples and (likelihood == "heuristic" or a.n_resamples > 0)
+    np.testing.assert_allclose(a.poses, b.poses, atol=1e-12)
+    np.testing.assert_allclose(a.log_weights, b.log_weights, atol=1e-9)
+    for k in range(a.n):
+        assert np.array_equal(a.log_odds(k), b.log_odds(k))
+    assert a.best_index == b.best_index
+    np.testing.assert_allclose(a.best_path, b.best_path, atol=1e-12)
+
+
+def test_same_seed_same_run_other_seed_other_run():
+    walk = scans(10)
+    a, b, c = run(make(seed=5), walk), run(make(seed=5), walk), run(make(seed=6), walk)
+    assert np.array_equal(a.poses, b.poses) and np.array_equal(a.maps, b.maps)
+    assert np.array_equal(a.log_weights, b.log_weights) and a.best_index == b.best_index
+    assert not np.array_equal(a.poses, c.poses)
+
+
+def test_map_lands_where_the_beam_points_in_the_world_frame():
+    """Body x forward, y left, theta CCW: at theta = 90 degrees the front sonar looks along +y, the left one
+    along -x; the cone's echo goes in at the measured range from the sensor's mounting point."""
+    g = GridSpec.from_extent(0.0, 0.0, 2.0, 2.0, 0.02)
+    s = FastSLAM(1, beams=SONAR_BEAMS, noise=NOISE, grid=g, start=(1.0, 0.5, math.pi / 2))
+    s.update([0.5, 0.4, None, None])
+    m = s.best_map()
+
+    def at(x, y):
+        r, c = g.world_to_cell(x, y)
+        return m[r, c]
+    front, left = SONAR_BEAMS[0], SONAR_BEAMS[1]
+    assert at(1.0, 0.5 + front.x + 0.5) == 1 and at(1.0, 0.5 + front.x + 0.25) == 0
+    assert at(1.0 + left.y * -1 - 0.4, 0.5) == 1 and at(1.0 - left.y - 0.2, 0.5) == 0
+    assert at(1.0, 0.5 + front.x + 0.6) == -1  # beyond the echo: unknown
+    # the right sonar (body -y) looks along +x here; no echo carves free space up to noecho_free_range only
+    assert at(1.05 + 0.4, 0.5) == 0 and at(1.05 + s.model.noecho_free_range + 0.1, 0.5) == -1
+    np.testing.assert_allclose(s.best_pose, [1.0, 0.5, math.pi / 2])
+
+
+def test_effective_sample_size_and_resampling():
+    s = make(200)
+    walk = scans(16)
+    s.update(walk[0][1])
+    seen_resample = False
+    for motion, z, _ in walk[1:]:
+        before = s.n_resamples
+        neff = s.step(motion, z)
+        assert 1.0 / s.n - 1e-12 <= neff <= 1.0 + 1e-12
+        if s.n_resamples > before:
+            seen_resample = True
+            assert neff < 0.5 and np.all(s.log_weights == 0.0)  # weights reset to 1/N
+            assert np.allclose(s.weights, 1.0 / s.n)
+        else:
+            assert neff >= 0.5
+    assert seen_resample
+    assert s.best_path.shape == (s.n_updates + 1, 3)
+    np.testing.assert_allclose(s.best_path[-1], s.best_pose)
+
+
+def test_filter_tracks_better_than_odometry():
+    """Walking back and forth over what it mapped, the filter's worst error stays well under odometry's."""
+    walk = scans(60, seed=3, shuttle=True)
+
+    def errors(n):
+        s = make(n, seed=1)
+        s.update(walk[0][1])
+        out = []
+        for motion, z, truth in walk[1:]:
+            s.step(motion, z)
+            out.append(math.hypot(*(s.best_pose[:2] - truth[:2])))
+        return np.array(out)
+    e_slam, e_odo = errors(200), errors(1)
+    assert e_slam.max() < 0.06 and e_slam.max() < 0.75 * e_odo.max(), (e_slam.max(), e_odo.max())
+
+
+def test_unknown_heading_spreads_the_prior_and_mean_pose():
+    s = make(2000, unknown_heading=math.radians(10))
+    th = s.poses[:, 2]
+    assert th.min() >= -math.radians(10) and th.max() <= math.radians(10) and np.ptp(th) > math.radians(19)
+    assert abs(s.mean_pose[2]) < math.radians(1)
+    np.testing.assert_allclose(make(5).mean_pose, [0.5, 0.3, 0.0])
+
+
+def test_bad_input_is_refused_and_loses_nothing():
+    s = make(10)
+    walk = scans(3)
+    s.update(walk[0][1])
+    maps, poses, lw = s.maps.copy(), s.poses.copy(), s.log_weights.copy()
+    with pytest.raises(ValueError, match="readings for 4 beams"):
+        s.update([0.5, 0.5])
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        s.update([0.5, -1.0, 0.3, None])
+    with pytest.raises(ValueError, match="positive semi-definite"):
+        s.predict(((0.03, 0, 0), -np.eye(3)))
+    with pytest.raises(ValueError, match="3 finite values"):
+        s.predict(((0.03, 0), np.eye(3)))
+    with pytest.raises(ValueError, match="unknown motion profile"):
+        s.predict("moonwalk")
+    with pytest.raises(ValueError, match="readings for 4 beams"):
+        s.step(FORWARD, [0.5])  # checked before the prediction moves anything
+    assert np.array_equal(maps, s.maps) and np.array_equal(poses, s.poses) and np.array_equal(lw, s.log_weights)
+    with pytest.raises(ValueError):
+        FastSLAM(0, beams=SONAR_BEAMS, noise=NOISE)
+    with pytest.raises(ValueError, match="likelihood"):
+        FastSLAM(3, beams=SONAR_BEAMS, noise=NOISE, likelihood="magic")
+    with pytest.raises(ValueError, match="no noise model"):
+        FastSLAM(3, beams=SONAR_BEAMS)
+    with pytest.raises(ValueError, match="cone"):
+        FastSLAM(3, beams=[NS(x=0, y=0, angle=0, cone=3.0, max_range=1.0)], noise=NOISE)
+    with pytest.raises(ValueError, match="no beams"):
+        FastSLAM(3).update([1.0])
+
+
+def test_readings_objects_and_calibration_profiles():
+    """SonarReading-like objects (value, else mean) and profile names from a calibration."""
+    from isas_crawler.models import default_calibration
+    cal = default_calibration()
+    s = FastSLAM(5, cal, seed=1)
+    z = [NS(value=0.4, mean=0.41), NS(value=None, mean=None), NS(mean=0.8), 0.3]
+    s.update(z)
+    s.step("forward", z)
+    assert s.n_updates == 2 and np.all(np.isfinite(s.poses))

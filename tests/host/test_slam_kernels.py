@@ -1,0 +1,224 @@
+"""Each numba kernel of isas_crawler.slam against its obvious numpy reference, and the resampler's statistics."""
+import math
+from types import SimpleNamespace as NS
+
+import numpy as np
+import pytest
+
+from isas_crawler.slam import kernels as K
+from isas_crawler.slam import reference as R
+from isas_crawler.slam.beams import beam_array
+from isas_crawler.slam.grid import GridSpec, from_tiles, q_to_probability, to_tiles
+from isas_crawler.slam.sensor_model import MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, SensorModel
+
+NOISE = NS(sigma0=0.003, k=0.01)
+
+
+def sonar_beams(n=4, cone=math.radians(15), max_range=1.2):
+    return beam_array([NS(x=0.07 * math.cos(a), y=0.05 * math.sin(a), angle=a, cone=cone, max_range=max_range)
+                       for a in np.linspace(0, 2 * math.pi, n, endpoint=False)], NOISE)
+
+
+def sparse_maps(rng, n, shape, share=0.03):
+    """Mostly unknown maps with some free cells and a few occupied ones, like a map being built."""
+    maps = np.zeros((n,) + shape, dtype=np.int8)
+    u = rng.random(maps.shape)
+    maps[u < 0.4] = rng.integers(-60, 0, int((u < 0.4).sum()))
+    maps[u > 1 - share] = rng.integers(1, 90, int((u > 1 - share).sum()))
+    return maps
+
+
+@pytest.mark.parametrize("mode", [MODE_SONAR, MODE_HEURISTIC, MODE_MAP_ONLY])
+@pytest.mark.parametrize("n_beams", [1, 4, 7])
+def test_scan_update_matches_reference(mode, n_beams):
+    rng = np.random.default_rng(10 + n_beams + 100 * mode)
+    g = GridSpec.around(0.0, 0.0, 2.0, 0.02)
+    n = 6
+    maps = sparse_maps(rng, n, g.shape)
+    poses = np.column_stack([rng.uniform(-0.6, 0.6, n), rng.uniform(-0.6, 0.6, n), rng.uniform(-math.pi, math.pi, n)])
+    beams = sonar_beams(n_beams)
+    z = rng.uniform(0.05, 1.1, n_beams)
+    if n_beams > 1:
+        z[::3] = np.nan  # no echo
+        z[1] = 1.5  # beyond max range: no echo too
+    params = SensorModel().vector()
+    prob = q_to_probability()
+    m_k, m_r = to_tiles(maps), maps.copy()
+    l_k, l_r = np.zeros(n), np.zeros(n)
+    K.scan_update(m_k, g.height, g.width, g.tiles[1], poses, beams, z, params, g.x0, g.y0, g.res, mode, prob, l_k)
+    R.scan_update(m_r, poses, beams, z, params, g.x0, g.y0, g.res, mode, prob, l_r)
+    m_k = from_tiles(m_k, g.height, g.width)
+    assert np.array_equal(m_k, m_r)
+    assert (m_k != maps).sum() > 50 * n_beams  # the cones really changed cells
+    np.testing.assert_allclose(l_k, l_r, rtol=1e-12, atol=1e-12)
+    if mode == MODE_MAP_ONLY:
+        assert np.all(l_k == 0.0)
+    else:
+        assert np.ptp(l_k) > 0  # particles at different poses get different weights
+
+
+def test_beam_log_likelihood_prefers_the_true_range():
+    """One occupied arc at 0.5 m ahead: a reading of 0.5 m is far more likely than 0.3 m or 0.8 m."""
+    g = GridSpec.around(0.0, 0.0, 2.0, 0.02)
+    grid = np.zeros(g.shape, dtype=np.int8)
+    rows, cols = np.indices(g.shape)
+    x, y = g.cell_to_world(rows, cols)
+    grid[(np.abs(x - 0.5) < 0.011) & (np.abs(y) < 0.3)] = 40
+    grid[(x > 0) & (x < 0.48) & (np.abs(y) < 0.3)] = -40
+    beam = sonar_beams(1)[0].copy()
+    beam[0:2] = 0.0
+    params = SensorModel(temper=1.0).vector()
+    pose = np.zeros(3)
+    prob = q_to_probability()
+    tw = g.tiles[1]
+    ll = {z: K.beam_update(to_tiles(grid), g.height, g.width, tw, pose, beam, z, params, g.x0, g.y0, g.res, prob,
+                           MODE_SONAR)[0] for z in (0.3, 0.5, 0.8)}
+    for z, v in ll.items():
+        assert v == pytest.approx(R.beam_log_likelihood(grid, pose, beam, z, params, g.x0, g.y0, g.res), abs=1e-12)
+    assert ll[0.5] > ll[0.3] + 3 and ll[0.5] > ll[0.8] + 3
+    no_echo = K.beam_update(to_tiles(grid), g.height, g.width, tw, pose, beam, math.nan, params, g.x0, g.y0, g.res,
+                            prob, MODE_SONAR)[0]
+    assert no_echo == pytest.approx(math.log(SensorModel().p_noecho_obstacle))
+
+
+def test_cone_covers_exactly_the_reference_cells():
+    """The row-interval walk visits every cell of the reference mask: a map-only update from an all-zero map
+    touches exactly the cells the reference's full-grid mask selects, at many headings and cone widths."""
+    g = GridSpec.around(0.0, 0.0, 3.0, 0.02)
+    params = SensorModel(free_range=5.0).vector()
+    prob = q_to_probability()
+    rng = np.random.default_rng(3)
+    for cone in (math.radians(0.2), math.radians(15), math.radians(60), math.radians(150)):
+        for ang in rng.uniform(-math.pi, math.pi, 6).tolist() + [0.0, math.pi / 2, -math.pi / 2, math.pi]:
+            beam = beam_array([NS(x=0.0, y=0.0, angle=ang, cone=cone, max_range=2.0)], NOISE)[0]
+            pose = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), 0.0])
+            a = to_tiles(np.zeros(g.shape, dtype=np.int8))
+            b = np.zeros(g.shape, dtype=np.int8)
+            K.beam_update(a, g.height, g.width, g.tiles[1], pose, beam, 1.3, params, g.x0, g.y0, g.res, prob,
+                          MODE_MAP_ONLY)
+            a = from_tiles(a, g.height, g.width)
+            R.beam_map_update(b, pose, beam, 1.3, params, g.x0, g.y0, g.res, prob)
+            assert np.array_equal(a, b), (cone, ang)
+            mask, _ = R.cone_mask(g.shape, pose, beam, 1.3 + R.band_half_width(1.3, beam, params), g.x0, g.y0,
+                                  g.res)
+            assert np.array_equal(a != 0, mask)
+
+
+def test_inverse_model_free_inside_occupied_band_nothing_beyond():
+    g = GridSpec.around(0.0, 0.0, 3.0, 0.02)
+    model = SensorModel()
+    params = model.vector()
+    beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=math.radians(15), max_range=2.0)], NOISE)[0]
+    tiles = to_tiles(np.zeros(g.shape, dtype=np.int8))
+    K.beam_update(tiles, g.height, g.width, g.tiles[1], np.zeros(3), beam, 1.0, params, g.x0, g.y0, g.res,
+                  q_to_probability(), MODE_MAP_ONLY)
+    grid = from_tiles(tiles, g.height, g.width)
+    row = g.world_to_cell(0.0, 0.0)[0]
+    _, c_free = g.world_to_cell(0.5, 0.0)
+    _, c_occ = g.world_to_cell(1.0, 0.0)
+    _, c_far = g.world_to_cell(1.2, 0.0)
+    q_occ = K.occupied_increment(1.0, beam[3], g.res, params)
+    assert 1 <= q_occ < params[0]  # a 15 degree arc at 1 m spreads its evidence
+    assert grid[row, c_free] == params[1] and grid[row, c_occ] == q_occ and grid[row, c_far] == 0
+    assert K.occupied_increment(1.0, math.tan(math.radians(0.1)), g.res, params) == params[0]  # laser: all
+    # no echo: free evidence only, and only up to noecho_free_range
+    tiles[:] = 0
+    K.beam_update(tiles, g.height, g.width, g.tiles[1], np.zeros(3), beam, math.nan, params, g.x0, g.y0, g.res,
+                  q_to_probability(), MODE_MAP_ONLY)
+    grid = from_tiles(tiles, g.height, g.width)
+    assert grid.max() == 0 and grid[row, g.world_to_cell(0.3, 0.0)[1]] < 0
+    assert grid[row, g.world_to_cell(model.noecho_free_range + 0.05, 0.0)[1]] == 0
+
+
+def test_log_odds_saturate():
+    g = GridSpec.around(0.0, 0.0, 2.0, 0.02)
+    beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=math.radians(15), max_range=2.0)], NOISE)[0]
+    tiles = to_tiles(np.zeros(g.shape, dtype=np.int8))
+    for _ in range(80):
+        K.beam_update(tiles, g.height, g.width, g.tiles[1], np.zeros(3), beam, 0.5, SensorModel().vector(), g.x0,
+                      g.y0, g.res, q_to_probability(), MODE_MAP_ONLY)
+    assert tiles.max() == 127 and tiles.min() == -127
+
+
+def test_tile_layout_round_trips_and_matches_the_kernel_index():
+    rng = np.random.default_rng(8)
+    for h, w in ((16, 16), (13, 29), (200, 200)):
+        q = rng.integers(-127, 128, (3, h, w)).astype(np.int8)
+        t = to_tiles(q)
+        assert np.array_equal(from_tiles(t, h, w), q)
+        tw = -(-w // 8)
+        for i, j in ((0, 0), (h - 1, w - 1), (h // 2, w // 3)):
+            assert t[1, K.tile_row(i, tw) + K.tile_col(j)] == q[1, i, j]
+
+
+def test_propagate_matches_reference_and_models_compose():
+    from isas_crawler.models import compose
+    rng = np.random.default_rng(5)
+    poses = np.column_stack([rng.normal(size=50), rng.normal(size=50), rng.uniform(-math.pi, math.pi, 50)])
+    eps = rng.standard_normal((50, 3))
+    mean = np.array([0.03, -0.01, 0.2])
+    chol = np.linalg.cholesky(np.diag([1e-4, 4e-5, 1e-3]) + 1e-6)
+    a, b = poses.copy(), poses.copy()
+    K.propagate(a, eps, mean, chol)
+    R.propagate(b, eps, mean, chol)
+    np.testing.assert_allclose(a, b, atol=1e-13)
+    np.testing.assert_allclose(a, compose(poses, mean + eps @ chol.T), atol=1e-13)
+
+
+def test_frame_convention_forward_at_90_degrees_moves_plus_y():
+    """Body x forward, y left, theta CCW: translation first, then rotation."""
+    p = np.array([[1.0, 2.0, math.pi / 2]])
+    K.propagate(p, np.zeros((1, 3)), np.array([0.1, 0.05, math.pi / 2]), np.zeros((3, 3)))
+    np.testing.assert_allclose(p[0], [1.0 - 0.05, 2.1, -math.pi], atol=1e-12)
+
+
+def test_normalise_and_effective_sample_size():
+    rng = np.random.default_rng(2)
+    lw = rng.normal(scale=30, size=1000)
+    w = K.normalise_log_weights(lw)
+    np.testing.assert_allclose(w, R.normalise_log_weights(lw), rtol=1e-10, atol=1e-300)
+    assert w.sum() == pytest.approx(1.0)
+    assert K.effective_sample_size(w) == pytest.approx(R.effective_sample_size(w))
+    assert K.effective_sample_size(np.full(100, 0.01)) == pytest.approx(1.0)
+    one = np.zeros(100)
+    one[7] = 1.0
+    assert K.effective_sample_size(one) == pytest.approx(0.01)
+    half = np.zeros(100)
+    half[:50] = 0.02
+    assert K.effective_sample_size(half) == pytest.approx(0.5)
+
+
+def test_systematic_resample_matches_reference_and_is_unbiased():
+    rng = np.random.default_rng(4)
+    n = 200
+    w = rng.gamma(0.5, size=n)
+    w /= w.sum()
+    for u0 in (0.0, 0.3, 0.999999):
+        idx = K.systematic_resample(w, u0)
+        assert np.array_equal(idx, R.systematic_resample(w, u0))
+        assert np.all(np.diff(idx) >= 0)
+        # low variance: every count is floor or ceil of N w_i
+        counts = np.bincount(idx, minlength=n)
+        assert np.all(np.abs(counts - n * w) < 1.0 + 1e-9)
+    # unbiased: the mean count over u0 approaches N w_i
+    mean_counts = np.mean([np.bincount(K.systematic_resample(w, u), minlength=n)
+                           for u in rng.random(4000)], axis=0)
+    np.testing.assert_allclose(mean_counts, n * w, atol=0.05)
+
+
+def test_plan_copies_and_copy_maps_in_place():
+    rng = np.random.default_rng(6)
+    n = 64
+    w = rng.gamma(0.3, size=n)
+    w /= w.sum()
+    idx = K.systematic_resample(w, 0.41)
+    parent, src, dst = K.plan_copies(idx)
+    p_r, s_r, d_r = R.plan_copies(idx)
+    assert np.array_equal(parent, p_r) and np.array_equal(src, s_r) and np.array_equal(dst, d_r)
+    # the resampled population, as a multiset, is exactly the drawn one; no source is overwritten
+    assert sorted(parent.tolist()) == sorted(idx.tolist())
+    assert not set(src.tolist()) & set(dst.tolist())
+    maps = rng.integers(-127, 128, (n, 5, 7)).astype(np.int8)
+    expect = maps[parent].copy()
+    K.copy_maps(maps, src, dst)
+    assert np.array_equal(maps, expect)
