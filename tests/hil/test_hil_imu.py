@@ -43,3 +43,13 @@ def test_imu_absent_or_stuck_is_a_clear_error_in_bounded_time(clean):
     code, body, _ = get(twin, "imu")
     assert code == 200 and set(body) >= {"ax_mg", "temp_cC"}
     assert twin.rig.resets() == [] and twin.rig.crashes() == []
+
+
+def test_a_resting_twin_feels_gravity(twin):
+    # The world gives the IMU a level body at rest: 1 g on z, no rotation, 25 °C.
+    twin.world.push_imu(0.0, force=True)     # an earlier test may have set values by hand
+    code, body, _ = get(twin, "imu")
+    assert code == 200, body
+    assert (body["ax_mg"], body["ay_mg"], body["az_mg"]) == (0, 0, 1000)
+    assert (body["gx_cdps"], body["gy_cdps"], body["gz_cdps"]) == (0, 0, 0)
+    assert abs(body["temp_cC"] - 2500) <= 1

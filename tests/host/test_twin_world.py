@@ -80,3 +80,21 @@ def test_edge_jitter_inside_the_dead_band_moves_nothing(scene):
     jitter = [(0.02 * i, [w + (i % 3) - 1 for w in standing]) for i in range(200)]
     world.consume(pulses_of(jitter))
     assert world.true_pose == tuple(float(v) for v in scene.start)
+
+
+def test_imu_registers_of_a_level_body():
+    from isas_crawler.twin.world import imu_raw
+    ax, ay, az, gx, gy, gz, temp = imu_raw()
+    assert (ax, ay, az, gx, gy, gz) == (0, 0, 16384, 0, 0, 0)        # 1 g on +z at ±2 g full scale
+    assert abs(temp / 340 + 36.53 - 25.0) < 0.01                     # the datasheet's temperature formula
+    assert imu_raw(math.radians(10))[5] == 1310                        # 131 LSB per °/s
+    assert imu_raw(-100.0)[5] == -32768                                # saturates like the part
+
+
+def test_turning_shows_on_the_gyro(scene):
+    world = World(scene, rig=None, motion_noise=(0.0, 0.0))
+    frames = gait.commanded_trace((0, 60, -60, 0, 100, 1))
+    world.consume(pulses_of(frames))
+    span = frames[-1][0] - frames[0][0]
+    assert world.yaw_rate == pytest.approx(models.gait_displacement(frames)[2] / span, rel=0.05)
+    assert world.yaw_rate != 0.0

@@ -4,6 +4,7 @@ Motion comes from what the pins did (architecture.md): the servo pulses the rig 
 (t, [us0..us3]) and fed to the SDK's gait kinematics (models.gait_displacement); the resulting body step moves the
 true pose, plus seeded random-walk noise. Whenever the pose changes, the four ranges for it (the SDK's cone
 casting, sim.cast_cone) go to the rig. Pulses flagged unpowered (fault servo_unpowered) move no leg.
+The IMU sees what a level body would: gravity on +z, the yaw rate of the last body step on the gyro's z axis.
 """
 
 import logging
@@ -24,6 +25,16 @@ SERVO_DEADBAND_US = 2
 # Random-walk motion noise: variance grows with the distance walked and the angle turned, so it does not depend
 # on how often the trace is polled. sigma_xy = sqrt(k_trans·|step|), sigma_θ = sqrt(k_rot·|dθ|).
 DEFAULT_MOTION_NOISE = (1e-4, 2e-3)       # (m, rad): 3 mm over a 9 cm step, 1.4° over a 0.3 rad turn
+# MPU-6050 at its reset full scales (±2 g, ±250 °/s); temperature register = (°C − 36.53) · 340.
+IMU_LSB_PER_G = 16384
+IMU_LSB_PER_DPS = 131.0
+IMU_TEMP_C = 25.0
+
+
+def imu_raw(yaw_rate=0.0, temp_c=IMU_TEMP_C):
+    """Raw registers (ax, ay, az, gx, gy, gz, temp) of a level, resting body turning at yaw_rate (rad/s, CCW)."""
+    gz = max(-32768, min(32767, round(math.degrees(yaw_rate) * IMU_LSB_PER_DPS)))
+    return (0, 0, IMU_LSB_PER_G, 0, 0, int(gz), int(round((temp_c - 36.53) * 340)))
 
 
 class FrameBuilder:
@@ -75,6 +86,8 @@ class World:
         self._since_us = None
         self._builder = FrameBuilder()
         self._last_frame = None
+        self._imu = None                       # raw IMU values last given to the rig
+        self.yaw_rate = 0.0                    # rad/s over the last body step
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread = None
@@ -115,6 +128,8 @@ class World:
         if len(frames) < 2:
             return (0.0, 0.0, 0.0)
         dx, dy, dth = models.gait_displacement(frames, self.calibration)
+        span_s = frames[-1][0] - frames[0][0]
+        self.yaw_rate = dth / span_s if span_s > 0 else 0.0
         if dx == 0.0 and dy == 0.0 and dth == 0.0:
             return (0.0, 0.0, 0.0)
         k_trans, k_rot = self.motion_noise
@@ -139,11 +154,21 @@ class World:
         moved = self.consume(trace.pulses)
         if moved != (0.0, 0.0, 0.0):
             self.push_ranges()
+        self.push_imu(self.yaw_rate if moved[2] else 0.0)
         return moved
+
+    def push_imu(self, yaw_rate=0.0, force=False):
+        """Give the rig the IMU registers for the body's state; only when they change (values set by hand stay)."""
+        raw = imu_raw(yaw_rate)
+        if force or raw != self._imu:
+            self.rig.set_imu(*raw)
+            self._imu = raw
+        return raw
 
     # --- thread
     def start(self):
         self.push_ranges()
+        self.push_imu()
         self._thread = threading.Thread(target=self._run, name="twin-world", daemon=True)
         self._thread.start()
         return self
