@@ -252,13 +252,31 @@ def beam_update(cells, height, width, tw, pose, beam, z, params, x0, y0, res, pr
         row = tile_row(i, tw)
         e0 = j1 + 1 if full else j0 + 2  # cells [e0, e1] are inside for sure (cone_cols)
         e1 = j1 - 2
-        for j in range(j0, j1 + 1):
+        fa, fb = -1, -2  # cells [fa, fb] are inside and free for sure: the fast run below
+        if not heuristic and r_free2 > dy2:
+            wf = math.sqrt(r_free2 - dy2)
+            fa = max(e0, int(math.ceil((sx - wf - x0) / res - 0.5)) + 1)
+            fb = min(e1, int(math.floor((sx + wf - x0) / res - 0.5)) - 1)
+            if fb < fa:
+                fa, fb = -1, -2
+        j = j0
+        while j <= j1:
+            if j == fa:  # free space, one cell inside every bound: no tests, r only where a cell is occupied
+                for jj in range(fa, fb + 1):
+                    c = row + tile_col(jj)
+                    old = np.int64(cells[c])
+                    if old > 0:
+                        dx = x0 + (jj + 0.5) * res - sx
+                        z_min2 = min(z_min2, dx * dx + dy2)
+                    cells[c] = max(old + q_free, -q_max)
+                j = fb + 1
+                continue
             dx = x0 + (j + 0.5) * res - sx
-            if j < e0 or j > e1:
-                if not in_cone(dx, dy, ca, sa, t, hw, r_cap2):
-                    continue
+            j += 1
+            if (j - 1 < e0 or j - 1 > e1) and not in_cone(dx, dy, ca, sa, t, hw, r_cap2):
+                continue
             r2 = dx * dx + dy2
-            c = row + tile_col(j)
+            c = row + tile_col(j - 1)
             old = np.int64(cells[c])
             if r2 < r_free2:  # the bulk of the cone: free space, never in the band
                 if old > 0 and r2 < z_min2:

@@ -43,7 +43,8 @@ def cone_geometry(shape, pose, beam, x0, y0, res):
 
 def cone_mask(shape, pose, beam, r_cap, x0, y0, res):
     along, across, r2 = cone_geometry(shape, pose, beam, x0, y0, res)
-    return (along >= 0.0) & (np.abs(across) <= np.maximum(along * beam[B_TAN_HALF], 0.5 * res)) & (r2 <= r_cap * r_cap), r2
+    inside = np.abs(across) <= np.maximum(along * beam[B_TAN_HALF], 0.5 * res)
+    return (along >= 0.0) & inside & (r2 <= r_cap * r_cap), r2
 
 
 def band_half_width(z, beam, params):

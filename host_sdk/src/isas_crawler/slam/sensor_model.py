@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .grid import LOG_ODDS_STEP, Q_MAX, log_odds_to_q
+from .grid import Q_MAX, log_odds_to_q
 
 (P_Q_OCC, P_Q_FREE, P_Q_MAX, P_FREE_RANGE, P_NOECHO_FREE_RANGE, P_BAND_MIN, P_BAND_K, P_W_HIT, P_W_NEW,
  P_W_SHORT, P_W_RAND, P_P_NOECHO_OBSTACLE, P_P_NOECHO_CLEAR, P_LAMBDA_SHORT, P_CAP_K, P_TEMPER, P_OCC_WIDTH,
@@ -29,8 +29,8 @@ class SensorModel:
       "somewhere occupied"), so a wide sonar arc at long range marks each cell weakly and free space carves it;
       a no-echo (or max-range) reading gives no occupied evidence, only l_free up to noecho_free_range.
     Likelihood p(z | map, pose), z* = range to the nearest occupied cell (q > 0) in the cone:
-      p = w_hit N(z; z*, sigma_e) + w_new u N(0; 0, sigma_e) [z < z* - b] + w_short lambda e^(-lambda z) / (1 - e^(-lambda z*)) [z < z*]
-          + w_rand / R,  sigma_e^2 = sigma(z)^2 + (res / 2)^2, u = share of unknown cells in the band at z,
+      p = w_hit N(z; z*, sigma_e) + w_new u N(0; 0, sigma_e) [z < z* - b]
+          + w_short lambda e^(-lambda z) / (1 - e^(-lambda z*)) [z < z*] + w_rand / R,  sigma_e^2 = sigma(z)^2 + (res / 2)^2, u = share of unknown cells in the band at z,
       no echo: p_noecho_obstacle if some occupied cell lies in the cone, else p_noecho_clear.
     temper (<= 1) flattens the log-likelihood because neighbouring readings are not independent.
     """
@@ -89,4 +89,4 @@ class SensorModel:
         return v
 
 
-__all__ = ["SensorModel", "LOG_ODDS_STEP", "MODE_SONAR", "MODE_HEURISTIC", "MODE_MAP_ONLY", "LIKELIHOODS"]
+__all__ = ["SensorModel", "MODE_SONAR", "MODE_HEURISTIC", "MODE_MAP_ONLY", "LIKELIHOODS"]
