@@ -1,5 +1,7 @@
-// main: wires the modules to the Arduino core. setup() brings up the hardware and the Serial1 role
-// kept in EEPROM (Bridge REST server, or a line console); loop() runs the background and that role.
+// main: wires the modules to the Arduino core. start() brings up the hardware and the Serial1 role
+// kept in EEPROM (Bridge REST server, or a line console); the loop runs the background and that role.
+// Our own main() replaces the core's: its init() sets up Timer0 (millis), Timers 3/4 and the ADC for
+// analogWrite/analogRead, none of which the crawler uses; only the USB device start is kept.
 #include <Arduino.h>
 #include "app.h"
 #include "config.h"
@@ -20,8 +22,7 @@ static void usb_write(const uint8_t *b, uint16_t n) {
   Serial.write(b, n);
 }
 
-void setup(void) {
-  hal_init();
+static void start(void) {
   servo_init();
   imu_init();
   sonar_reset();
@@ -37,8 +38,14 @@ void setup(void) {
   }
 }
 
-void loop(void) {
-  app_background();
-  if (serial1_console) app_poll_serial1();
-  else server_poll();
+int main(void) {
+  hal_init();  // NOTE: first: the core's delay() used by USBDevice.attach() runs on Timer1
+  sei();
+  USBDevice.attach();
+  start();
+  for (;;) {
+    app_background();
+    if (serial1_console) app_poll_serial1();
+    else server_poll();
+  }
 }

@@ -44,6 +44,7 @@ def clean(twin):
         if on:
             twin.rig.fault(name, False)
     twin.world.set_pose(twin.world.scene.start)
+    twin.world.release_imu()
 
 
 def pytest_sessionfinish(session, exitstatus):

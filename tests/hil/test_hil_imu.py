@@ -15,7 +15,7 @@ def div_round(num, den):
 def test_imu_values_round_trip(clean):
     twin = clean
     raw = dict(ax=1638, ay=-819, az=16384, gx=131, gy=-262, gz=13, temp=-1700)
-    twin.rig.set_imu(raw["ax"], raw["ay"], raw["az"], raw["gx"], raw["gy"], raw["gz"], raw["temp"])
+    twin.world.hold_imu(raw["ax"], raw["ay"], raw["az"], raw["gx"], raw["gy"], raw["gz"], raw["temp"])
     code, body, _ = get(twin, "imu")
     assert code == 200, body
     expected = {"ax_mg": div_round(raw["ax"] * 1000, 16384), "ay_mg": div_round(raw["ay"] * 1000, 16384),
@@ -24,7 +24,7 @@ def test_imu_values_round_trip(clean):
                 "temp_cC": div_round(raw["temp"] * 10, 34) + 3653}
     assert body == expected
     assert twin.rig.imu_state()["asleep"] == "0"          # the firmware woke the part up
-    twin.rig.set_imu(-16384, 0, 0, 0, 0, -13100, 3400)
+    twin.world.hold_imu(-16384, 0, 0, 0, 0, -13100, 3400)
     code, body, _ = get(twin, "imu")
     assert (body["ax_mg"], body["gz_cdps"], body["temp_cC"]) == (-1000, -10000, 4653)
 
@@ -47,7 +47,7 @@ def test_imu_absent_or_stuck_is_a_clear_error_in_bounded_time(clean):
 
 def test_a_resting_twin_feels_gravity(twin):
     # The world gives the IMU a level body at rest: 1 g on z, no rotation, 25 °C.
-    twin.world.push_imu(0.0, force=True)     # an earlier test may have set values by hand
+    twin.world.release_imu()                 # an earlier test may have held values set by hand
     code, body, _ = get(twin, "imu")
     assert code == 200, body
     assert (body["ax_mg"], body["ay_mg"], body["az_mg"]) == (0, 0, 1000)

@@ -6,7 +6,6 @@
 #include <avr/interrupt.h>
 #include <avr/wdt.h>
 #include <util/atomic.h>
-#include <Arduino.h>
 
 // NOTE: .noinit survives a reset; MCUSR must be read before anything clears it.
 static uint8_t reset_flags __attribute__((section(".noinit")));
@@ -54,6 +53,9 @@ static void wdt_arm(void) {
   }
 }
 
+#define MS_TICKS (1000u * HAL_TICKS_PER_US)
+static volatile uint32_t ms_count;
+
 void hal_init(void) {
   if (wdt_marker == WDT_MARKER_MAGIC) reset_flags |= HAL_RESET_WATCHDOG;
   wdt_marker = 0;
@@ -64,16 +66,33 @@ void hal_init(void) {
   HAL_CLR(MUX_SEL_B_PIN); HAL_OUTPUT(MUX_SEL_B_PIN);
   HAL_CLR(SONAR_TRIG_PIN); HAL_OUTPUT(SONAR_TRIG_PIN);
   HAL_CLR(SONAR_ECHO_PIN); HAL_INPUT(SONAR_ECHO_PIN);
-  // Timer1 free-running at F_CPU/8 (0.5 us); the core set it up for analogWrite.
+  // Timer1 free-running at F_CPU/8 (0.5 us), whatever the bootloader left in it. Compare B ticks
+  // the millisecond count (the core's Timer0 millis() is not linked).
   TCCR1A = 0;
   TCCR1C = 0;
-  TIMSK1 = 0;
   TCCR1B = _BV(CS11);
+  OCR1B = (uint16_t)(TCNT1 + MS_TICKS);
   TIFR1 = 0xFF;
+  TIMSK1 = _BV(OCIE1B);
   wdt_arm();
 }
 
-uint32_t hal_millis(void) { return millis(); }
+// NOTE: 2000 ticks apart and absolute, so a late ISR (servo spin, USB) never loses time.
+ISR(TIMER1_COMPB_vect) {
+  OCR1B = (uint16_t)(OCR1B + MS_TICKS);
+  ms_count = ms_count + 1;
+}
+
+uint32_t hal_millis(void) {
+  uint32_t v;
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { v = ms_count; }
+  return v;
+}
+
+// The Arduino core's delay(), which its USB code calls: on Timer1, so it works with interrupts off.
+extern "C" void delay(unsigned long ms) {
+  while (ms--) hal_delay_us(1000);
+}
 
 uint16_t hal_ticks(void) {
   uint16_t t;
@@ -89,8 +108,8 @@ void hal_delay_us(uint16_t us) {
 }
 
 void hal_delay_ms(uint16_t ms) {
-  uint32_t start = millis();
-  while ((uint32_t)(millis() - start) < ms) hal_wdt_pet();
+  uint32_t start = hal_millis();
+  while ((uint32_t)(hal_millis() - start) < ms) hal_wdt_pet();
 }
 
 void hal_wdt_pet(void) {

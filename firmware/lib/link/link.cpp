@@ -7,6 +7,9 @@
 #endif
 
 static LinkStats stats;
+
+// NOTE: out of line: each inlined 32-bit increment costs about 30 B of flash, this call 6.
+static void __attribute__((noinline)) bump(uint32_t *counter) { *counter = *counter + 1; }
 static uint8_t index_;
 static bool up;
 static bool started_once;
@@ -47,18 +50,19 @@ static void idle(void) {
   if (idle_fn) idle_fn();
 }
 
+// NOTE: 16-bit spans (every wait here is below 65 s): 32-bit time arithmetic costs flash at each use.
 static void wait_ms(uint16_t ms) {
-  uint32_t start = hal_millis();
-  while ((uint32_t)(hal_millis() - start) < ms) idle();
+  uint16_t start = (uint16_t)hal_millis();
+  while ((uint16_t)((uint16_t)hal_millis() - start) < ms) idle();
 }
 
 // One byte within timeout_ms, or -1. Only the long wait for a reply's start runs the idle hook.
 static int16_t recv(uint16_t timeout_ms) {
-  uint32_t start = hal_millis();
+  uint16_t start = (uint16_t)hal_millis();
   for (;;) {
     int16_t c = hal_uart_read();
     if (c >= 0) return c;
-    if ((uint32_t)(hal_millis() - start) >= timeout_ms) return -1;
+    if ((uint16_t)((uint16_t)hal_millis() - start) >= timeout_ms) return -1;
     if (timeout_ms > BRIDGE_BYTE_TIMEOUT_MS) idle();
   }
 }
@@ -82,7 +86,7 @@ static void send(uint8_t idx, const uint8_t *a, uint16_t na, const uint8_t *b, u
   uint16_t crc = tx_crc;
   put((uint8_t)(crc >> 8));
   put((uint8_t)crc);
-  stats.tx++;
+  bump(&stats.tx);
 }
 
 // One reply byte, added to the running CRC.
@@ -112,7 +116,7 @@ static int16_t receive(uint8_t idx, uint8_t *rx, uint8_t rxmax) {
   lo = recv(BRIDGE_BYTE_TIMEOUT_MS);
   if (hi < 0 || lo < 0) return -1;
   if ((uint16_t)(hi << 8 | lo) != crc) {
-    stats.crc++;
+    bump(&stats.crc);
     return -1;
   }
   return (int16_t)(len < rxmax ? len : rxmax);
@@ -121,12 +125,12 @@ static int16_t receive(uint8_t idx, uint8_t *rx, uint8_t rxmax) {
 int16_t link_transfer(const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb, uint8_t *rx,
                       uint8_t rxmax, uint8_t attempts) {
   for (uint8_t attempt = 0; attempt < attempts; attempt++) {
-    if (attempt) stats.retry++;
+    if (attempt) bump(&stats.retry);
     send(index_, a, na, b, nb);
     int16_t n = receive(index_, rx, rxmax);
     if (n >= 0) {
       index_++;  // only a valid reply moves the index on
-      stats.rx++;
+      bump(&stats.rx);
       return n;
     }
     wait_ms(BRIDGE_RETRY_DELAY_MS);
@@ -143,7 +147,7 @@ static void write_text(const char *s) {
 
 bool link_start(void) {
   up = false;
-  if (started_once) stats.restart++;
+  if (started_once) bump(&stats.restart);
   started_once = true;
   // 1. Silence: boot chatter from U-Boot and the kernel must be over (bounded rounds).
   for (uint8_t round = 0;; round++) {

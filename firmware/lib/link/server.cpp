@@ -10,7 +10,10 @@
 static ExecFn exec_fn;
 static DeferredFn done_fn;
 static bool listening;
-static uint32_t next_start_ms, last_accept_ms, client_since_ms, keepalive_ms;
+static uint32_t next_start_ms;
+// NOTE: 16-bit, as every span measured from them stays far below 65 s; a wrapped one at worst waits
+// one more poll or keepalive period.
+static uint16_t last_accept_ms, client_since_ms, keepalive_ms;
 static int16_t client = NO_CLIENT;        // being read
 static int16_t move_client = NO_CLIENT;   // waiting for a deferred reply
 static LineBuffer line;
@@ -49,7 +52,7 @@ static void answer(uint8_t state) {
   if (status == EXEC_DEFERRED) {
     if (link_write(id, out, len)) {
       move_client = id;
-      keepalive_ms = hal_millis();
+      keepalive_ms = (uint16_t)hal_millis();
     }
     return;
   }
@@ -66,8 +69,8 @@ static void serve_deferred(void) {
     if (link_write(id, r.buf, r.len)) link_close(id);
     return;
   }
-  uint32_t now = hal_millis();
-  if ((uint32_t)(now - keepalive_ms) >= BRIDGE_KEEPALIVE_MS) {
+  uint16_t now = (uint16_t)hal_millis();
+  if ((uint16_t)(now - keepalive_ms) >= BRIDGE_KEEPALIVE_MS) {
     keepalive_ms = now;
     if (!link_write((uint8_t)move_client, " ", 1)) move_client = NO_CLIENT;
   }
@@ -86,7 +89,7 @@ static void serve_client(void) {
   }
   if (n == 0) {
     if (link_connected((uint8_t)client) == 0 ||
-        (uint32_t)(hal_millis() - client_since_ms) >= BRIDGE_CLIENT_TIMEOUT_MS) {
+        (uint16_t)((uint16_t)hal_millis() - client_since_ms) >= BRIDGE_CLIENT_TIMEOUT_MS) {
       link_close((uint8_t)client);  // gone, or never sent its line
       client = NO_CLIENT;
     }
@@ -114,12 +117,12 @@ void server_poll(void) {
   serve_deferred();
   if (client != NO_CLIENT) {
     serve_client();
-  } else if ((uint32_t)(now - last_accept_ms) >= BRIDGE_POLL_MS) {
-    last_accept_ms = now;
+  } else if ((uint16_t)((uint16_t)now - last_accept_ms) >= BRIDGE_POLL_MS) {
+    last_accept_ms = (uint16_t)now;
     int16_t id = link_accept();
     if (id >= 0) {
       client = id;
-      client_since_ms = hal_millis();
+      client_since_ms = (uint16_t)hal_millis();
       line_reset(&line);
     }
   }

@@ -25,7 +25,8 @@ static const char *word(uint8_t n) {
   return p;
 }
 
-void reply_init(Reply *r, char *buf, uint16_t cap) {
+// NOTE: noinline: LTO copied it into every caller (30 B more flash).
+void __attribute__((noinline)) reply_init(Reply *r, char *buf, uint16_t cap) {
   r->buf = buf;
   r->cap = cap;
   r->len = 0;

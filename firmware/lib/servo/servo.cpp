@@ -15,7 +15,6 @@ static const int8_t servo_dir[SERVO_COUNT] PROGMEM = {SERVO0_DIR, SERVO1_DIR, SE
 // Shared with the ISR: 16-bit values, read and written in atomic blocks from the main loop.
 volatile uint16_t servo_pos[SERVO_COUNT];
 static volatile uint16_t servo_target[SERVO_COUNT];
-static volatile uint32_t frame_count;
 
 uint16_t servo_min_us(uint8_t i) { return pgm_read_word(&servo_limits[i][0]); }
 uint16_t servo_max_us(uint8_t i) { return pgm_read_word(&servo_limits[i][1]); }
@@ -29,9 +28,22 @@ static uint16_t div100(uint32_t x) { return (uint16_t)(((x + 50) * 10486UL) >> 2
 uint16_t servo_half_pct_to_us(uint8_t i, uint8_t half_pct) {
   if (half_pct > 200) half_pct = 200;
   if ((int8_t)pgm_read_byte(&servo_dir[i]) < 0) half_pct = (uint8_t)(200 - half_pct);
-  uint16_t lo = servo_min_us(i), hi = servo_max_us(i), c = servo_centre_us(i);
-  if (half_pct <= 100) return (uint16_t)(lo + div100((uint32_t)(c - lo) * half_pct));
-  return (uint16_t)(c + div100((uint32_t)(hi - c) * (half_pct - 100u)));
+  uint16_t base = servo_min_us(i), c = servo_centre_us(i), span = (uint16_t)(c - base);
+  if (half_pct > 100) {  // NOTE: one multiply for both halves (each inlined copy costs flash)
+    base = c;
+    span = (uint16_t)(servo_max_us(i) - c);
+    half_pct = (uint8_t)(half_pct - 100);
+  }
+  return (uint16_t)(base + div100((uint32_t)span * half_pct));
+}
+
+#define TICKS_CEIL(cycles) (((cycles) + SERVO_CYCLES_PER_TICK - 1) / SERVO_CYCLES_PER_TICK)
+
+uint16_t servo_pulse_ticks(uint8_t i, uint16_t us) {
+  uint16_t t = (uint16_t)(us * HAL_TICKS_PER_US);
+  uint16_t lo = (uint16_t)(servo_min_us(i) * HAL_TICKS_PER_US + TICKS_CEIL(SERVO_PULSE_SHORT_CYCLES));
+  uint16_t hi = (uint16_t)(servo_max_us(i) * HAL_TICKS_PER_US - TICKS_CEIL(SERVO_PULSE_LONG_CYCLES));
+  return t < lo ? lo : t > hi ? hi : t;
 }
 
 void servo_set_target(uint8_t i, uint16_t us) {
@@ -75,13 +87,6 @@ void servo_frame(void) {
     else if (p > t) p = (p - t > SERVO_MAX_SPEED_US_PER_FRAME) ? (uint16_t)(p - SERVO_MAX_SPEED_US_PER_FRAME) : t;
     servo_pos[i] = p;
   }
-  frame_count = frame_count + 1;
-}
-
-uint32_t servo_frames(void) {
-  uint32_t v;
-  HAL_ATOMIC { v = frame_count; }
-  return v;
 }
 
 void servo_isr_start(void);  // servo_isr_avr.cpp; nothing to start on the host
@@ -89,7 +94,6 @@ void servo_isr_start(void);  // servo_isr_avr.cpp; nothing to start on the host
 void servo_init(void) {
   HAL_ATOMIC {
     for (uint8_t i = 0; i < SERVO_COUNT; i++) servo_pos[i] = servo_target[i] = servo_centre_us(i);
-    frame_count = 0;
   }
 #ifdef __AVR__
   servo_isr_start();

@@ -17,7 +17,6 @@ uint16_t servo_pos_us(uint8_t i);               // the pulse sent in the current
 bool servo_reached(void);                       // every position equals its target
 void servo_hold(void);                          // targets := positions (STOP)
 void servo_frame(void);                         // one frame of the ramp (the ISR calls it)
-uint32_t servo_frames(void);                    // frames since start
 
 uint16_t servo_min_us(uint8_t i);
 uint16_t servo_max_us(uint8_t i);
@@ -25,3 +24,13 @@ uint16_t servo_centre_us(uint8_t i);
 // Position in half-percent (0..200 = 0..100 %) -> pulse: piecewise linear through
 // 0 % = one end, 50 % = trimmed centre, 100 % = the other end; direction picks the end.
 uint16_t servo_half_pct_to_us(uint8_t i, uint8_t half_pct);
+
+// What the ISR really sends (servo_isr_avr.cpp, its edge code is assembly): every edge lands 0..7 CPU
+// cycles after its Timer1 tick (an 8-cycle spin loop on an 8-cycle tick), and in one ISR the rising
+// store comes 5 cycles after the falling one, so a pulse of n ticks lasts n * 8 cycles - 12 .. + 2.
+#define SERVO_CYCLES_PER_TICK 8      // F_CPU / Timer1 prescaler (16 MHz / 8)
+#define SERVO_PULSE_SHORT_CYCLES 12  // worst case below the nominal width
+#define SERVO_PULSE_LONG_CYCLES 2    // worst case above it
+// Timer1 ticks for a pulse of us: 2 * us, kept inside the servo's limits by that worst case, so no
+// pulse ever measures outside MIN_US..MAX_US (the rig once saw 2001 us on a 2000 us limit).
+uint16_t servo_pulse_ticks(uint8_t i, uint16_t us);

@@ -29,19 +29,55 @@ void servo_isr_start(void) {
   }
 }
 
+// Per phase: the pin that falls and the pin that rises (data-space port address, mask). Phase 0 clears
+// nothing (AND 0xFF), phase 4 sets nothing (OR 0): every edge runs the same instructions, so the
+// delay from the tick to the pin is the same for the rise and the fall of a pulse (see servo.h).
+// Per phase: the pin that falls and the pin that rises (data-space port address, mask). Phase 0 clears
+// nothing (AND 0xFF), phase 4 sets nothing (OR 0): every edge runs the same instructions, so the
+// delay from the tick to the pin is the same for the rise and the fall of a pulse (see servo.h).
+struct EdgeIo {
+  uint8_t clr_port, clr_mask, set_port, set_mask;
+};
+#define EDGE(fall, rise) \
+  { HAL_PORT_ADDR(fall), (uint8_t)~HAL_MASK_OF(fall), HAL_PORT_ADDR(rise), HAL_MASK_OF(rise) }
+static const EdgeIo edge_io[SERVO_COUNT + 1] PROGMEM = {
+    {HAL_PORT_ADDR(SERVO3_PIN), 0xFF, HAL_PORT_ADDR(SERVO0_PIN), HAL_MASK_OF(SERVO0_PIN)},
+    EDGE(SERVO0_PIN, SERVO1_PIN),
+    EDGE(SERVO1_PIN, SERVO2_PIN),
+    EDGE(SERVO2_PIN, SERVO3_PIN),
+    {HAL_PORT_ADDR(SERVO3_PIN), (uint8_t)~HAL_MASK_OF(SERVO3_PIN), HAL_PORT_ADDR(SERVO3_PIN), 0}};
+
 ISR(TIMER1_COMPA_vect) {
   const uint16_t at = edge;
-  while ((int16_t)(TCNT1 - at) < 0) {
-  }
-  switch (phase) {
-    case 0: HAL_SET(SERVO0_PIN); break;
-    case 1: HAL_CLR(SERVO0_PIN); HAL_SET(SERVO1_PIN); break;
-    case 2: HAL_CLR(SERVO1_PIN); HAL_SET(SERVO2_PIN); break;
-    case 3: HAL_CLR(SERVO2_PIN); HAL_SET(SERVO3_PIN); break;
-    default: HAL_CLR(SERVO3_PIN); break;
-  }
+  union {
+    uint32_t raw;
+    EdgeIo e;
+  } io;
+  io.raw = pgm_read_dword(&edge_io[phase]);  // one lpm Z+ run
+  volatile uint8_t *clr = (volatile uint8_t *)(uint16_t)io.e.clr_port;
+  volatile uint8_t *set = (volatile uint8_t *)(uint16_t)io.e.set_port;
+  // NOTE: in assembly so the timing in servo.h holds whatever the compiler does: the spin loop takes
+  // 8 cycles, one Timer1 tick, so the edge lands 0..7 cycles after its tick, and the rising store
+  // comes 5 cycles after the falling one (ld 2, and/or 1, st 2).
+  uint16_t t;
+  asm volatile(
+      "1: lds %A[t], %[tcnt_l]\n\t"
+      "lds %B[t], %[tcnt_h]\n\t"
+      "sub %A[t], %A[at]\n\t"
+      "sbc %B[t], %B[at]\n\t"
+      "brmi 1b\n\t"
+      "ld __tmp_reg__, %a[clr]\n\t"
+      "and __tmp_reg__, %[clr_mask]\n\t"
+      "st %a[clr], __tmp_reg__\n\t"
+      "ld __tmp_reg__, %a[set]\n\t"
+      "or __tmp_reg__, %[set_mask]\n\t"
+      "st %a[set], __tmp_reg__\n\t"
+      : [t] "=&r"(t)
+      : [at] "r"(at), [clr] "e"(clr), [set] "e"(set), [clr_mask] "r"(io.e.clr_mask),
+        [set_mask] "r"(io.e.set_mask), [tcnt_l] "n"(_SFR_MEM_ADDR(TCNT1L)), [tcnt_h] "n"(_SFR_MEM_ADDR(TCNT1H))
+      : "memory");
   if (phase < SERVO_COUNT) {
-    edge = (uint16_t)(at + servo_pos[phase] * HAL_TICKS_PER_US);
+    edge = (uint16_t)(at + servo_pulse_ticks(phase, servo_pos[phase]));
     phase++;
   } else {
     servo_frame();  // NOTE: in the idle gap, after the last pulse: widths never change mid-pulse

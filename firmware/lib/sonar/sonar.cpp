@@ -7,7 +7,7 @@
 #define RISE_TICKS ((uint16_t)(SONAR_RISE_TIMEOUT_US * (uint32_t)HAL_TICKS_PER_US))
 #define ECHO_MAX_TICKS ((uint16_t)(SONAR_ECHO_MAX_US * (uint32_t)HAL_TICKS_PER_US))
 
-static uint32_t last_ping_ms;
+static uint16_t last_ping_ms;  // 16-bit: after a 65 s pause a ping may at worst wait one gap more
 static bool pinged;
 
 void sonar_reset(void) { pinged = false; }
@@ -21,7 +21,7 @@ uint16_t sonar_ticks_to_mm(uint16_t ticks) {
 
 static void wait_gap(void) {
   if (!pinged) return;
-  while ((uint32_t)(hal_millis() - last_ping_ms) < SONAR_PING_GAP_MS) hal_wdt_pet();
+  while ((uint16_t)((uint16_t)hal_millis() - last_ping_ms) < SONAR_PING_GAP_MS) hal_wdt_pet();
 }
 
 // Waits for the armed edge for at most span ticks after start.
@@ -44,7 +44,7 @@ int16_t sonar_ping(uint8_t sensor) {
     hal_write(HAL_TRIG, true);
     hal_delay_us(SONAR_TRIG_US);
     hal_write(HAL_TRIG, false);
-    last_ping_ms = hal_millis();
+    last_ping_ms = (uint16_t)hal_millis();
     pinged = true;
     uint16_t rise, fall;
     if (wait_edge(hal_ticks(), RISE_TICKS, &rise)) {

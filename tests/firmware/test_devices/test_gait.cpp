@@ -97,6 +97,26 @@ TEST(ServoMap, TargetsAreClampedToTheLimits) {
   EXPECT_EQ(servo_target_us(9), 0);
 }
 
+// The ISR's pulse is its ticks * 8 CPU cycles, minus up to SERVO_PULSE_SHORT_CYCLES or plus up to
+// SERVO_PULSE_LONG_CYCLES (servo.h); even at those extremes every pulse stays inside the limits, and
+// away from the limits the width is the commanded one.
+TEST(ServoMap, PulsesStayInsideTheLimitsWhateverTheEdgeTiming) {
+  for (uint8_t i = 0; i < SERVO_COUNT; i++) {
+    const long lo_cycles = 16L * servo_min_us(i), hi_cycles = 16L * servo_max_us(i);
+    for (uint16_t us = 0; us <= 3000; us++) {
+      long cycles = (long)servo_pulse_ticks(i, us) * SERVO_CYCLES_PER_TICK;
+      EXPECT_GE(cycles - SERVO_PULSE_SHORT_CYCLES, lo_cycles) << "servo " << int(i) << " at " << us << " us";
+      EXPECT_LE(cycles + SERVO_PULSE_LONG_CYCLES, hi_cycles) << "servo " << int(i) << " at " << us << " us";
+      if (us >= servo_min_us(i) + 1 && us <= servo_max_us(i) - 1) {
+        EXPECT_EQ(servo_pulse_ticks(i, us), 2 * us);
+      }
+    }
+    // The limits themselves: at most one tick (0.5 us) inside at the top, two at the bottom.
+    EXPECT_EQ(servo_pulse_ticks(i, servo_max_us(i)), 2 * servo_max_us(i) - 1);
+    EXPECT_EQ(servo_pulse_ticks(i, servo_min_us(i)), 2 * servo_min_us(i) + 2);
+  }
+}
+
 TEST_F(Gait, OneMovementOrderAndTargets) {
   Runner r;
   r.run({-60, 0, 0, 0, 100, 1});

@@ -87,6 +87,7 @@ class World:
         self._builder = FrameBuilder()
         self._last_frame = None
         self._imu = None                       # raw IMU values last given to the rig
+        self.imu_held = False                  # True while values set by hold_imu() stand
         self.yaw_rate = 0.0                    # rad/s over the last body step
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -154,16 +155,31 @@ class World:
         moved = self.consume(trace.pulses)
         if moved != (0.0, 0.0, 0.0):
             self.push_ranges()
-        self.push_imu(self.yaw_rate if moved[2] else 0.0)
+        with self._lock:                       # hold_imu() must not be overwritten between check and push
+            if not self.imu_held:
+                self.push_imu(self.yaw_rate if moved[2] else 0.0)
         return moved
 
     def push_imu(self, yaw_rate=0.0, force=False):
-        """Give the rig the IMU registers for the body's state; only when they change (values set by hand stay)."""
+        """Give the rig the IMU registers for the body's state, when they change."""
         raw = imu_raw(yaw_rate)
         if force or raw != self._imu:
             self.rig.set_imu(*raw)
             self._imu = raw
         return raw
+
+    def hold_imu(self, ax, ay, az, gx, gy, gz, temp):
+        """Set raw IMU registers by hand and keep them (the body's motion no longer updates them)."""
+        with self._lock:
+            self.imu_held = True
+            self.rig.set_imu(ax, ay, az, gx, gy, gz, temp)
+            self._imu = (ax, ay, az, gx, gy, gz, temp)
+
+    def release_imu(self):
+        """Back to the IMU values of the body's state."""
+        with self._lock:
+            self.imu_held = False
+            self.push_imu(0.0, force=True)
 
     # --- thread
     def start(self):

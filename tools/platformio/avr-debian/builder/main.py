@@ -46,6 +46,9 @@ env.Append(
     ),
 )
 
+# Options for the LTO link only, from platformio.ini (custom_link_flags): code is generated there.
+env.Append(LINKFLAGS=env.GetProjectOption("custom_link_flags", "").split())
+
 if "nobuild" in COMMAND_LINE_TARGETS:
     target_elf = join("$BUILD_DIR", "${PROGNAME}.elf")
     target_hex = join("$BUILD_DIR", "${PROGNAME}.hex")
