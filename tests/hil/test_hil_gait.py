@@ -23,7 +23,8 @@ def test_move_traces_show_the_gait_within_limits_ramped_at_50hz(clean):
     assert pulses, "no servo pulses during a MOVE"
     for p in pulses:
         lo, hi = LIMITS[p.servo]
-        assert lo - JITTER_US <= p.width_us <= hi + JITTER_US, p
+        assert lo <= p.width_us <= hi, p          # no command, ramp or edge jitter ever exceeds a limit
+        assert p.limit == "", p                  # nor does the rig flag it (it checks config.h's limits)
         assert p.powered
     for servo in range(4):
         mine = [p for p in pulses if p.servo == servo]
