@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from isas_crawler.slam.experiment import map_quality, rasterise, run_experiment
+from isas_crawler.slam.experiment import MAP_MARGIN, make_filter, map_quality, rasterise, run_experiment
 
 
 def test_experiment_on_the_default_scene_and_route():
@@ -20,6 +20,19 @@ def test_experiment_on_the_default_scene_and_route():
     assert m["max_error_m"] < 0.12 and m["mean_error_m"] < odo["mean_error_m"]
     assert m["map_accuracy"] > 0.85 and m["map_wall_recall"] > 0.3
     json.dumps(m)  # metrics.json must serialise
+
+
+def test_make_filter_covers_walls_and_start_and_averages_the_noise():
+    from isas_crawler.models import default_calibration
+    cal = default_calibration()
+    walls = [[[0.0, 0.0], [1.0, 0.0], [1.0, 0.5]]]
+    f = make_filter(3, cal, start=(1.4, 0.2, 0.1), walls=walls, seed=2, samples=4)
+    g = f.grid
+    assert g.x0 == -MAP_MARGIN and g.y0 == -MAP_MARGIN
+    assert g.x0 + g.width * g.res >= 1.4 + MAP_MARGIN - 1e-9 and g.y0 + g.height * g.res >= 0.5 + MAP_MARGIN - 1e-9
+    assert f.beams[0, 6] == cal.sonar_noise.sigma0 / 2 and f.n == 3 and np.allclose(f.poses, [1.4, 0.2, 0.1])
+    free = make_filter(2, cal, start=(0.0, 0.0, 0.0), size=2.0)  # no walls: a square around the start
+    assert free.grid.width * free.grid.res == 2.0 and free.grid.x0 == -1.0
 
 
 def test_unknown_start_heading_and_heuristic_run():

@@ -8,7 +8,7 @@ import pytest
 from isas_crawler.slam import kernels as K
 from isas_crawler.slam import reference as R
 from isas_crawler.slam.beams import beam_array
-from isas_crawler.slam.grid import GridSpec, from_tiles, q_to_probability, to_tiles
+from isas_crawler.slam.grid import GridSpec, from_tiles, q_to_probability, tile_flags, to_tiles
 from isas_crawler.slam.sensor_model import MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, SensorModel
 
 NOISE = NS(sigma0=0.003, k=0.01)
@@ -47,6 +47,9 @@ def test_scan_update_matches_reference(mode, n_beams):
     l_k, l_r = np.zeros(n), np.zeros(n)
     K.scan_update(m_k, g.height, g.width, g.tiles[1], poses, beams, z, params, g.x0, g.y0, g.res, mode, prob, l_k)
     R.scan_update(m_r, poses, beams, z, params, g.x0, g.y0, g.res, mode, prob, l_r)
+    # a tile flag may be stale (1 over a tile carved free) but never 0 over an occupied cell
+    exact = tile_flags(to_tiles(m_r), g.height, g.width)
+    assert np.all(tile_flags(m_k, g.height, g.width) >= exact) and exact.sum() > 0
     m_k = from_tiles(m_k, g.height, g.width)
     assert np.array_equal(m_k, m_r)
     assert (m_k != maps).sum() > 50 * n_beams  # the cones really changed cells
@@ -149,6 +152,9 @@ def test_tile_layout_round_trips_and_matches_the_kernel_index():
         tw = -(-w // 8)
         for i, j in ((0, 0), (h - 1, w - 1), (h // 2, w // 3)):
             assert t[1, K.tile_row(i, tw) + K.tile_col(j)] == q[1, i, j]
+            flag = t[1, K.flag_base(h, tw) + (i >> 3) * tw + (j >> 3)]
+            assert flag == int((q[1, i // 8 * 8:i // 8 * 8 + 8, j // 8 * 8:j // 8 * 8 + 8] > 0).any())
+        assert t.shape[-1] == GridSpec(0.0, 0.0, 0.02, h, w).bytes_per_map
 
 
 def test_propagate_matches_reference_and_models_compose():

@@ -10,43 +10,30 @@ import math
 import statistics
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
 from ..models import default_calibration
 from ..runlog import RunLog, read_runlog, steps as runlog_steps
 from ..sim import Scene, SimCrawler, scene_from_dict
-from ..slam import FastSLAM, GridSpec, experiment
+from ..slam import FastSLAM, experiment
 from .controller import Controller
 from .plots import save_figures
 from .route import Pilot
 
-GRID_PAD_M = 0.3     # map margin around the scene: sonar hits on the outer walls stay inside the grid
-DEFAULT_MAP_M = 4.0  # side of the map around the start when no scene is known (a real robot)
+DEFAULT_MAP_M = experiment.DEFAULT_MAP_M  # side of the map around the start when no scene is known (a real robot)
 RUN_LOG = "run.jsonl"
-
-
-SCAN_SAMPLES = 10  # readings per sonar in a scan (the SDK's scan() default, the report's 10)
+SCAN_SAMPLES = experiment.SCAN_SAMPLES  # readings per sonar in a scan (the SDK's scan() default, the report's 10)
 
 
 def make_slam(particles, calibration=None, start=(0.0, 0.0, 0.0), walls=None, seed=None, likelihood="sonar",
               unknown_heading=None, resolution=0.02, samples=SCAN_SAMPLES) -> FastSLAM:
     """A FastSLAM whose map frame is the world frame of `start`; the grid covers the walls (when known).
 
-    Configured as slam.experiment configures it: a scan value is the mean of `samples` readings, so its noise is
-    a single reading's over sqrt(samples)."""
-    cal = calibration or default_calibration()
-    n_avg = math.sqrt(max(1, int(samples)))
-    noise = SimpleNamespace(sigma0=cal.sonar_noise.sigma0 / n_avg, k=cal.sonar_noise.k / n_avg)
-    grid = None
-    pts = [np.asarray(w, float).reshape(-1, 2) for w in (walls or [])]
-    if pts:
-        pts = np.concatenate(pts + [np.asarray(start[:2], float)[None]])
-        lo, hi = pts.min(0) - GRID_PAD_M, pts.max(0) + GRID_PAD_M
-        grid = GridSpec.from_extent(lo[0], lo[1], hi[0], hi[1], resolution)
-    return FastSLAM(particles, cal, noise=noise, grid=grid, size=DEFAULT_MAP_M, resolution=resolution, start=tuple(start),
-                    seed=seed, likelihood=likelihood, unknown_heading=unknown_heading)
+    slam.experiment.make_filter: the filter set-up of the SLAM's accuracy experiment, so the two agree."""
+    return experiment.make_filter(particles, calibration, start=start, walls=walls, seed=seed, likelihood=likelihood,
+                                  unknown_heading=unknown_heading, resolution=resolution, samples=samples,
+                                  size=DEFAULT_MAP_M)
 
 
 def walk(controller: Controller, route, progress=None, pilot_pose=None) -> list[str]:

@@ -14,7 +14,9 @@ import numpy as np
 from .fastslam import FastSLAM
 from .grid import FREE, OCCUPIED, UNKNOWN, GridSpec
 
-MAP_MARGIN = 0.3  # metres of map around the scene's walls
+MAP_MARGIN = 0.3  # metres of map around the scene's walls: sonar hits on the outer walls stay inside the grid
+SCAN_SAMPLES = 10  # readings per sonar in a scan (the SDK's scan() default, the report's 10)
+DEFAULT_MAP_M = 4.0  # side of the map around the start when no walls are known (a real robot)
 
 
 @dataclass
@@ -77,6 +79,30 @@ def map_quality(ml: np.ndarray, truth: np.ndarray) -> dict:
     }
 
 
+def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), walls=None, seed=None,
+                likelihood: str = "sonar", unknown_heading: float | None = None, resolution: float = 0.02,
+                samples: int = SCAN_SAMPLES, average_noise: bool = True, model=None, best_by: str = "lineage",
+                size: float = DEFAULT_MAP_M) -> FastSLAM:
+    """The experiment's FastSLAM, also behind `crawler sim` and `crawler replay` (app.runs), so they run one filter.
+
+    The map frame is the world frame of `start`; the grid covers the walls and the start plus MAP_MARGIN, or is
+    `size` metres around the start when no walls are known. A scan value is the mean of `samples` readings, so
+    its noise is a single reading's over sqrt(samples) (average_noise=False keeps a single reading's)."""
+    from ..models import default_calibration
+
+    cal = calibration or default_calibration()
+    n_avg = math.sqrt(max(1, int(samples))) if average_noise else 1.0
+    noise = SimpleNamespace(sigma0=cal.sonar_noise.sigma0 / n_avg, k=cal.sonar_noise.k / n_avg)
+    grid = None
+    pts = [np.asarray(w, float).reshape(-1, 2) for w in (walls or [])]
+    if pts:
+        pts = np.concatenate(pts + [np.asarray(start[:2], float)[None]])
+        lo, hi = pts.min(0) - MAP_MARGIN, pts.max(0) + MAP_MARGIN
+        grid = GridSpec.from_extent(lo[0], lo[1], hi[0], hi[1], resolution)
+    return FastSLAM(particles, cal, noise=noise, grid=grid, size=size, resolution=resolution, start=tuple(start),
+                    seed=seed, likelihood=likelihood, unknown_heading=unknown_heading, model=model, best_by=best_by)
+
+
 def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0, likelihood: str = "sonar",
                    unknown_heading: float | None = None, calibration=None, resolution: float = 0.02,
                    samples: int = 10, model=None, on_step=None, average_noise: bool = True,
@@ -99,14 +125,10 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     if unknown_heading:
         offset = np.random.default_rng([seed, 7]).uniform(-unknown_heading, unknown_heading)
         crawler.true_pose = start + np.array([0.0, 0.0, offset])
-    xmin, ymin, xmax, ymax = scene.bounds()
-    grid = GridSpec.from_extent(xmin - MAP_MARGIN, ymin - MAP_MARGIN, xmax + MAP_MARGIN, ymax + MAP_MARGIN,
-                                resolution)
-    # each scan value is the mean of `samples` readings, so its noise is the single reading's over sqrt(samples)
-    n_avg = math.sqrt(max(1, samples)) if average_noise else 1.0
-    noise = SimpleNamespace(sigma0=cal.sonar_noise.sigma0 / n_avg, k=cal.sonar_noise.k / n_avg)
-    slam = FastSLAM(particles, cal, noise=noise, grid=grid, start=start, seed=seed, likelihood=likelihood,
-                    unknown_heading=unknown_heading, model=model, best_by=best_by)
+    slam = make_filter(particles, cal, start=start, walls=scene.walls, seed=seed, likelihood=likelihood,
+                       unknown_heading=unknown_heading, resolution=resolution, samples=samples,
+                       average_noise=average_noise, model=model, best_by=best_by)
+    grid = slam.grid
     t0 = time.perf_counter()
     slam.update(crawler.scan(samples))
     true_poses = [crawler.true_pose]

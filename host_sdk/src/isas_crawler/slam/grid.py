@@ -1,7 +1,7 @@
 """Occupancy grid geometry and log-odds quantisation.
 
 Cells hold saturating int8 log-odds: q * LOG_ODDS_STEP is the log-odds l(m_i), 0 is the prior (never seen).
-int8 keeps a 4 m x 4 m map at 2 cm to 40 kB per particle, so 10,000 particles fit in 400 MB.
+int8 keeps a 4 m x 4 m map at 2 cm to 40.6 kB per particle (cells and tile flags), so 10,000 particles fit in 406 MB.
 Row i, column j is the cell whose centre is (x0 + (j + 0.5) res, y0 + (i + 0.5) res) in the map frame.
 """
 from __future__ import annotations
@@ -20,18 +20,27 @@ TILE_MASK = TILE - 1
 
 
 def to_tiles(q: np.ndarray) -> np.ndarray:
-    """(..., H, W) grids to the kernels' tiled layout (..., TH * TW * 64), padding with unknown cells."""
+    """(..., H, W) grids to the kernels' layout (..., TH * TW * 64 + TH * TW): the cells in 8 x 8 tiles (padded
+    with unknown cells), then one flag byte per tile, 1 when the tile may hold an occupied cell (q > 0)."""
     h, w = q.shape[-2:]
     th, tw = -(-h // TILE), -(-w // TILE)
     pad = [(0, 0)] * (q.ndim - 2) + [(0, th * TILE - h), (0, tw * TILE - w)]
-    p = np.pad(q, pad).reshape(q.shape[:-2] + (th, TILE, tw, TILE))
-    return np.ascontiguousarray(np.moveaxis(p, -3, -2)).reshape(q.shape[:-2] + (th * tw * TILE * TILE,))
+    p = np.moveaxis(np.pad(q, pad).reshape(q.shape[:-2] + (th, TILE, tw, TILE)), -3, -2)
+    flags = (p > 0).any(axis=(-2, -1)).astype(np.int8).reshape(q.shape[:-2] + (th * tw,))
+    cells = np.ascontiguousarray(p).reshape(q.shape[:-2] + (th * tw * TILE * TILE,))
+    return np.concatenate([cells, flags], axis=-1)
+
+
+def tile_flags(t: np.ndarray, height: int, width: int) -> np.ndarray:
+    """The flag bytes of tiled maps, (..., TH, TW)."""
+    th, tw = -(-height // TILE), -(-width // TILE)
+    return t[..., th * tw * TILE * TILE:].reshape(t.shape[:-1] + (th, tw))
 
 
 def from_tiles(t: np.ndarray, height: int, width: int) -> np.ndarray:
-    """The tiled layout back to (..., height, width) grids."""
+    """The tiled layout back to (..., height, width) grids (the flags dropped)."""
     th, tw = -(-height // TILE), -(-width // TILE)
-    p = t.reshape(t.shape[:-1] + (th, tw, TILE, TILE))
+    p = t[..., :th * tw * TILE * TILE].reshape(t.shape[:-1] + (th, tw, TILE, TILE))
     return np.moveaxis(p, -2, -3).reshape(t.shape[:-1] + (th * TILE, tw * TILE))[..., :height, :width]
 
 
@@ -89,7 +98,7 @@ class GridSpec:
     @property
     def bytes_per_map(self) -> int:
         th, tw = self.tiles
-        return th * tw * TILE * TILE  # int8 cells, padded to whole tiles
+        return th * tw * (TILE * TILE + 1)  # int8 cells padded to whole tiles, and one flag byte per tile
 
     def world_to_cell(self, x, y):
         """(row, col) integer indices of the cells holding world points (may lie outside the grid)."""

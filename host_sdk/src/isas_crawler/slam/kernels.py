@@ -1,7 +1,9 @@
 """numba kernels of the grid FastSLAM, over plain arrays. reference.py holds the obvious version of each.
 
 poses: (N, 3) float64 [x, y, theta]; maps: (N, L) int8 log-odds in 8 x 8 tiles (grid.py: a cone's cells then share
-a few cache lines, where row-major rows would cost one cache miss per row); height, width: the grid's cells; tw:
+a few cache lines, where row-major rows would cost one cache miss per row), then one flag byte per tile (1: the
+tile may hold an occupied cell; 0: it holds none, so a no-echo cone or a free run skips it unread); height, width:
+the grid's cells; tw:
 tiles per tile row; beams: (B, 8) (beams.py); ranges: (B,) with NaN for no echo; params: the SensorModel vector.
 """
 from __future__ import annotations
@@ -11,13 +13,17 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .grid import TILE_MASK, TILE_SHIFT
+from .grid import TILE, TILE_MASK, TILE_SHIFT
 from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y
 from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
                            P_OCC_WIDTH, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_NEW, P_W_RAND, P_W_SHORT)
 
 _EPS_A = 1e-12
+SCAN_CHUNKS = 64  # scan_update splits the particles into this many chunks (a scratch each, any thread count)
+_A_EXACT = 1e-6  # a half-plane's a above this: its bound dx = k0 + k1 dy is exact to about 1e-9 m
+_EPS_X = 1e-7  # metres: cells within this of a row's computed bound get the exact in_cone test
+_W_EXACT = 1e-4  # metres: rows where the range disk is narrower than this are tested cell by cell
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
 
 
@@ -37,11 +43,12 @@ def wrap_angle(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def propagate(poses, eps, mean, chol):
     """Sample the motion model in place: delta = mean + chol @ eps_i (body frame), then translate, then rotate:
-    x' = x + cos(th) dx - sin(th) dy, y' = y + sin(th) dx + cos(th) dy, th' = wrap(th + dth)."""
-    for i in prange(poses.shape[0]):
+    x' = x + cos(th) dx - sin(th) dy, y' = y + sin(th) dx + cos(th) dy, th' = wrap(th + dth).
+    One thread: about 20 ns a particle, less than waking the thread pool costs."""
+    for i in range(poses.shape[0]):
         d0 = mean[0] + chol[0, 0] * eps[i, 0] + chol[0, 1] * eps[i, 1] + chol[0, 2] * eps[i, 2]
         d1 = mean[1] + chol[1, 0] * eps[i, 0] + chol[1, 1] * eps[i, 1] + chol[1, 2] * eps[i, 2]
         d2 = mean[2] + chol[2, 0] * eps[i, 0] + chol[2, 1] * eps[i, 1] + chol[2, 2] * eps[i, 2]
@@ -86,17 +93,19 @@ def cone_rows(sy, ang, tan_half, half_width, r_cap, y0, res, height):
 def cone_setup(ca, sa, tan_half, half_width):
     """The cone's six half-planes a dx <= c0 + c1 dy (wedge: two edges and along >= 0; strip: two sides and
     along >= 0) as rows (kind, k0, k1): kind +1 gives dx <= k0 + k1 dy, -1 gives dx >= k0 + k1 dy, 0 means
-    feasible only where k0 + k1 dy >= 0. Done once per beam so that each row costs a few multiply-adds."""
+    feasible only where k0 + k1 dy >= 0; kind +-2 is +-1 with a so small that k0 + k1 dy is not exact to
+    _EPS_X (cone_cols then tests each cell). Done once per beam so that each row costs a few multiply-adds."""
     t = tan_half
     planes = ((-sa - t * ca, 0.0, -(ca - t * sa)), (sa - t * ca, 0.0, ca + t * sa), (-ca, 0.0, sa),
               (-sa, half_width, -ca), (sa, half_width, ca), (-ca, 0.0, sa))
     out = np.empty((6, 3))
     for k in range(6):
         a, c0, c1 = planes[k]
+        kind = 1.0 if abs(a) >= _A_EXACT else 2.0
         if a > _EPS_A:
-            out[k, 0], out[k, 1], out[k, 2] = 1.0, c0 / a, c1 / a
+            out[k, 0], out[k, 1], out[k, 2] = kind, c0 / a, c1 / a
         elif a < -_EPS_A:
-            out[k, 0], out[k, 1], out[k, 2] = -1.0, c0 / a, c1 / a
+            out[k, 0], out[k, 1], out[k, 2] = -kind, c0 / a, c1 / a
         else:
             out[k, 0], out[k, 1], out[k, 2] = 0.0, c0, c1
     return out
@@ -104,42 +113,89 @@ def cone_setup(ca, sa, tan_half, half_width):
 
 @njit(cache=True)
 def _interval(planes, k0, dy, lo, hi):
-    """Intersect [lo, hi] with the three half-planes planes[k0:k0 + 3] at row offset dy."""
+    """Intersect [lo, hi] with the three half-planes planes[k0:k0 + 3] at row offset dy; also whether a bound
+    is within rounding of a cell (a kind 0 plane with k0 + k1 dy within _EPS_X of 0, or a kind +-2 plane)."""
+    unsure = False
     for k in range(k0, k0 + 3):
+        kind = planes[k, 0]
         v = planes[k, 1] + planes[k, 2] * dy
-        if planes[k, 0] > 0.0:
+        if kind > 0.0:
             hi = min(hi, v)
-        elif planes[k, 0] < 0.0:
+        elif kind < 0.0:
             lo = max(lo, v)
         elif v < 0.0:
             hi = lo - 1.0
-    return lo, hi
+        if kind == 0.0 and abs(v) < _EPS_X or abs(kind) > 1.0:
+            unsure = True
+    return lo, hi, unsure
 
 
 @njit(cache=True)
 def cone_cols(dy, sx, planes, r_cap, x0, res, width):
-    """Candidate columns [j0, j1] of the row at offset dy, and whether every cell needs the in_cone test.
+    """Candidate columns [j0, j1] of the row at offset dy, and the columns [e0, e1] inside for sure: only the
+    cells of [j0, j1] outside [e0, e1] need the in_cone test (those within _EPS_X of a bound, seldom any).
 
     The cone is the union of the wedge and the minimum-width strip, each convex: their row intervals are exact.
-    When the two overlap, their hull is the row's exact interval and only the two cells at each (widened) end
-    need the test; when they do not (rows near the apex of a narrow cone), every cell of the hull is tested."""
+    When the two overlap, their hull is the row's exact interval; when they do not (rows near the apex of a
+    narrow cone), or a bound is not exact (see _interval), every cell of the hull is tested."""
     rem = r_cap * r_cap - dy * dy
     if rem < 0.0:
-        return 0, -1, False
+        return 0, -1, 0, -1
     w = math.sqrt(rem)
-    lo, hi = _interval(planes, 0, dy, -w, w)
-    lo2, hi2 = _interval(planes, 3, dy, -w, w)
-    full = False
+    lo, hi, unsure = _interval(planes, 0, dy, -w, w)
+    lo2, hi2, unsure2 = _interval(planes, 3, dy, -w, w)
+    full = unsure or unsure2 or w < _W_EXACT
     if hi < lo:
         lo, hi = lo2, hi2
     elif hi2 >= lo2:
-        full = lo2 > hi or lo > hi2
+        full = full or lo2 > hi or lo > hi2
         lo, hi = min(lo, lo2), max(hi, hi2)
     if hi < lo:
-        return 0, -1, False
-    j0 = int(math.floor((sx + lo - x0) / res - 0.5))
-    j1 = int(math.ceil((sx + hi - x0) / res - 0.5))
-    return max(j0, 0), min(j1, width - 1), full
+        return 0, -1, 0, -1
+    inv = 1.0 / res  # a product, not a quotient, per bound: _EPS_X covers its rounding
+    d = _EPS_X * inv
+    f = (sx + lo - x0) * inv - 0.5  # column index whose centre lies on the lower bound
+    g = (sx + hi - x0) * inv - 0.5
+    j0 = max(int(math.ceil(f - d)), 0)
+    j1 = min(int(math.floor(g + d)), width - 1)
+    if full:
+        j0 = max(int(math.floor(f)), 0)  # the old, wider hull: every cell is tested anyway
+        j1 = min(int(math.ceil(g)), width - 1)
+        return j0, j1, j1 + 1, j1
+    return j0, j1, max(int(math.ceil(f + d)), j0), min(int(math.floor(g - d)), j1)
+
+
+@njit(cache=True)
+def cone_intervals(spans, i0, i1, sx, sy, planes, r_cap, r_free2, x0, y0, res, width):
+    """cone_cols of rows i0..i1 into spans[i - i0] = (j0, j1, e0, e1, fa, fb), [fa, fb] the cells inside for
+    sure with r^2 < r_free2 for sure (fa > fb: none). A pass of its own: the rows are independent, so their
+    sqrt and division chains overlap, where inside the cell walk each row would wait for its own."""
+    inv = 1.0 / res
+    d = _EPS_X * inv
+    for i in range(i0, i1 + 1):
+        dy = y0 + (i + 0.5) * res - sy
+        j0, j1, e0, e1 = cone_cols(dy, sx, planes, r_cap, x0, res, width)
+        fa, fb = 0, -1
+        rem = r_free2 - dy * dy
+        if rem > _W_EXACT * _W_EXACT:
+            wf = math.sqrt(rem)
+            fa = max(e0, int(math.ceil((sx - wf - x0) * inv - 0.5 + d)))
+            fb = min(e1, int(math.floor((sx + wf - x0) * inv - 0.5 - d)))
+        k = i - i0
+        spans[k, 0], spans[k, 1], spans[k, 2], spans[k, 3], spans[k, 4], spans[k, 5] = j0, j1, e0, e1, fa, fb
+
+
+@njit(cache=True)
+def walk_frame(sx, sy, ca, sa, x0, y0, height, width, tw):
+    """Walk a cone along rows, or along columns when it points closer to y than to x: a line of cells costs its
+    bounds, and a steep cone has fewer columns than rows. Returns the walk frame (sx, sy, ca, sa, x0, y0, lines,
+    cells per line) with x and y swapped for a column walk (exact: every cell test is a sum of products, whose
+    terms only swap), and the strides of the tiled layout: a line i starts at (i >> 3) lt + (i & 7) lc, cell j
+    of it adds (j >> 3) ct + (j & 7) cc; its tile flags are at (i >> 3) fl + (j >> 3) fc past the cells."""
+    t64 = tw << (2 * TILE_SHIFT)
+    if abs(sa) > abs(ca):
+        return sy, sx, sa, ca, y0, x0, width, height, 1 << (2 * TILE_SHIFT), 1, t64, TILE, 1, tw
+    return sx, sy, ca, sa, x0, y0, height, width, t64, TILE, 1 << (2 * TILE_SHIFT), 1, tw, 1
 
 
 @njit(cache=True)
@@ -165,34 +221,50 @@ def occupied_increment(z, tan_half, res, params):
 
 
 @njit(cache=True)
-def _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_cap, x0, y0, res):
-    """Any cell with q > 0 in the cone up to r_cap (stops at the first row holding one)."""
+def flag_base(height, tw):
+    """Offset of the tile flags behind the cells (grid.to_tiles): flag of tile (ti, tj) at base + ti tw + tj."""
+    return ((height + TILE_MASK) >> TILE_SHIFT) * tw << (2 * TILE_SHIFT)
+
+
+@njit(cache=True)
+def _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_cap, x0, y0, res, spans):
+    """Any cell with q > 0 in the cone up to r_cap (stops at the first row holding one). Reads only the flags
+    of the tiles a row crosses, and the cells of flagged tiles: a no-echo cone is mostly over unflagged tiles."""
     hw = 0.5 * res
     r_cap2 = r_cap * r_cap
-    i0, i1 = cone_rows(sy, math.atan2(sa, ca), t, hw, r_cap, y0, res, height)
-    planes = cone_setup(ca, sa, t, hw)
+    fb0 = flag_base(height, tw)
+    sx, sy, ca, sa, x0, y0, lines, width, lt, lc, ct, cc, fl, fc = walk_frame(sx, sy, ca, sa, x0, y0, height, width,
+                                                                              tw)
+    i0, i1 = cone_rows(sy, math.atan2(sa, ca), t, hw, r_cap, y0, res, lines)
+    cone_intervals(spans, i0, i1, sx, sy, cone_setup(ca, sa, t, hw), r_cap, -1.0, x0, y0, res, width)
     for i in range(i0, i1 + 1):
         dy = y0 + (i + 0.5) * res - sy
-        j0, j1, full = cone_cols(dy, sx, planes, r_cap, x0, res, width)
-        row = tile_row(i, tw)
-        e0 = j1 + 1 if full else j0 + 2  # cells [e0, e1] are inside for sure (cone_cols)
-        e1 = j1 - 2
-        m = 0
-        for j in range(e0, e1 + 1):
-            m = max(m, cells[row + tile_col(j)])
-        if m > 0:
-            return True
-        for j in range(j0, min(e0, j1 + 1)):
-            if cells[row + tile_col(j)] > 0 and in_cone(x0 + (j + 0.5) * res - sx, dy, ca, sa, t, hw, r_cap2):
-                return True
-        for j in range(max(e1 + 1, e0), j1 + 1):
-            if cells[row + tile_col(j)] > 0 and in_cone(x0 + (j + 0.5) * res - sx, dy, ca, sa, t, hw, r_cap2):
-                return True
+        k = i - i0
+        j0, j1, e0, e1 = spans[k, 0], spans[k, 1], spans[k, 2], spans[k, 3]
+        if j1 < j0:
+            continue
+        frow = fb0 + (i >> TILE_SHIFT) * fl
+        row = (i >> TILE_SHIFT) * lt + (i & TILE_MASK) * lc
+        for tj in range(j0 >> TILE_SHIFT, (j1 >> TILE_SHIFT) + 1):
+            if cells[frow + tj * fc] == 0:
+                continue
+            base = row + tj * ct
+            for j in range(max(j0, tj << TILE_SHIFT), min(j1, (tj << TILE_SHIFT) + TILE_MASK) + 1):
+                if cells[base + (j & TILE_MASK) * cc] > 0 and (e0 <= j <= e1 or in_cone(x0 + (j + 0.5) * res - sx,
+                                                                                        dy, ca, sa, t, hw, r_cap2)):
+                    return True
     return False
 
 
 @njit(cache=True)
 def beam_update(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode):
+    """beam_update_into with its own scratch (one beam; scan_update reuses one scratch per thread)."""
+    return beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode,
+                            np.empty((height, 6), dtype=np.int64))
+
+
+@njit(cache=True)
+def beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode, spans):
     """One beam on one particle's map, in one pass over its cone: reads each cell's old value for the likelihood,
     then applies the inverse sonar model. Returns (log-likelihood (mode sonar, else 0), sum of squared changes of
     p(m_i), cells changed) -- the last two feed the heuristic weight.
@@ -215,7 +287,7 @@ def beam_update(cells, height, width, tw, pose, beam, z, params, x0, y0, res, pr
     b = 0.0
     if no_echo:
         if want_ll:
-            hit = _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_max, x0, y0, res)
+            hit = _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_max, x0, y0, res, spans)
             ll = params[P_TEMPER] * math.log(params[P_P_NOECHO_OBSTACLE] if hit else params[P_P_NOECHO_CLEAR])
         r_free = min(params[P_NOECHO_FREE_RANGE], r_max)
         q_occ = 0
@@ -243,40 +315,46 @@ def beam_update(cells, height, width, tw, pose, beam, z, params, x0, y0, res, pr
     n_known = 0
     sq = 0.0
     n = 0
-    i0, i1 = cone_rows(sy, ang, t, hw, r_cap, y0, res, height)
-    planes = cone_setup(ca, sa, t, hw)
+    fb0 = flag_base(height, tw)
+    sx, sy, ca, sa, x0, y0, lines, width, lt, lc, ct, cc, fl, fc = walk_frame(sx, sy, ca, sa, x0, y0, height, width,
+                                                                              tw)
+    i0, i1 = cone_rows(sy, math.atan2(sa, ca), t, hw, r_cap, y0, res, lines)
+    cone_intervals(spans, i0, i1, sx, sy, cone_setup(ca, sa, t, hw), r_cap, -1.0 if heuristic else r_free2, x0, y0,
+                   res, width)
     for i in range(i0, i1 + 1):
         dy = y0 + (i + 0.5) * res - sy
         dy2 = dy * dy
-        j0, j1, full = cone_cols(dy, sx, planes, r_cap, x0, res, width)
-        row = tile_row(i, tw)
-        e0 = j1 + 1 if full else j0 + 2  # cells [e0, e1] are inside for sure (cone_cols)
-        e1 = j1 - 2
-        fa, fb = -1, -2  # cells [fa, fb] are inside and free for sure: the fast run below
-        if not heuristic and r_free2 > dy2:
-            wf = math.sqrt(r_free2 - dy2)
-            fa = max(e0, int(math.ceil((sx - wf - x0) / res - 0.5)) + 1)
-            fb = min(e1, int(math.floor((sx + wf - x0) / res - 0.5)) - 1)
-            if fb < fa:
-                fa, fb = -1, -2
+        k = i - i0
+        j0, j1, e0, e1, fa, fb = spans[k, 0], spans[k, 1], spans[k, 2], spans[k, 3], spans[k, 4], spans[k, 5]
+        row = (i >> TILE_SHIFT) * lt + (i & TILE_MASK) * lc
+        frow = fb0 + (i >> TILE_SHIFT) * fl
+        if fb < fa:  # cells [fa, fb] are inside and free for sure: the fast run below
+            fa, fb = -1, -2
         j = j0
         while j <= j1:
-            if j == fa:  # free space, one cell inside every bound: no tests, r only where a cell is occupied
-                for jj in range(fa, fb + 1):
-                    c = row + tile_col(jj)
-                    old = np.int64(cells[c])
-                    if old > 0:
-                        dx = x0 + (jj + 0.5) * res - sx
-                        z_min2 = min(z_min2, dx * dx + dy2)
-                    cells[c] = max(old + q_free, -q_max)
-                j = fb + 1
+            if j == fa:  # free space, one cell inside every bound: no tests, r only in flagged tiles
+                while j <= fb:
+                    tj = j >> TILE_SHIFT
+                    base = row + tj * ct
+                    u1 = min(fb, j | TILE_MASK) & TILE_MASK
+                    if cells[frow + tj * fc] != 0:
+                        for u in range(j & TILE_MASK, u1 + 1):
+                            old = np.int64(cells[base + u * cc])
+                            if old > 0:
+                                dx = x0 + ((tj << TILE_SHIFT) + u + 0.5) * res - sx
+                                z_min2 = min(z_min2, dx * dx + dy2)
+                            cells[base + u * cc] = max(old + q_free, -q_max)
+                    else:
+                        for u in range(j & TILE_MASK, u1 + 1):
+                            cells[base + u * cc] = max(np.int64(cells[base + u * cc]) + q_free, -q_max)
+                    j = (tj << TILE_SHIFT) + u1 + 1
                 continue
             dx = x0 + (j + 0.5) * res - sx
             j += 1
             if (j - 1 < e0 or j - 1 > e1) and not in_cone(dx, dy, ca, sa, t, hw, r_cap2):
                 continue
             r2 = dx * dx + dy2
-            c = row + tile_col(j - 1)
+            c = row + ((j - 1) >> TILE_SHIFT) * ct + ((j - 1) & TILE_MASK) * cc
             old = np.int64(cells[c])
             if r2 < r_free2:  # the bulk of the cone: free space, never in the band
                 if old > 0 and r2 < z_min2:
@@ -300,6 +378,8 @@ def beam_update(cells, height, width, tw, pose, beam, z, params, x0, y0, res, pr
                 continue
             new = min(max(old + q_occ, -q_max), q_max)
             cells[c] = new
+            if new > 0:
+                cells[frow + ((j - 1) >> TILE_SHIFT) * fc] = 1
             if heuristic:
                 d = prob[new + 128] - prob[old + 128]
                 sq += d * d
@@ -331,21 +411,25 @@ def scan_update(maps, height, width, tw, poses, beams, ranges, params, x0, y0, r
     """One scan for every particle (parallel over particles), beam by beam: each beam's likelihood on the map as
     the earlier beams of this scan left it, then its map update. mode sonar: loglik = sum of the beams' log p;
     heuristic: the report's log(1 / (1 + MSE of the map change)); map-only: 0."""
-    for p in prange(maps.shape[0]):
-        cells = maps[p]
-        pose = poses[p]
-        ll = 0.0
-        sq = 0.0
-        n = 0
-        for k in range(beams.shape[0]):
-            a, s, c = beam_update(cells, height, width, tw, pose, beams[k], ranges[k], params, x0, y0, res, prob,
-                                  mode)
-            ll += a
-            sq += s
-            n += c
-        if mode == MODE_HEURISTIC:
-            ll = -math.log(1.0 + (sq / n if n > 0 else 0.0))
-        loglik[p] = ll
+    n_p = maps.shape[0]
+    n_chunks = min(n_p, SCAN_CHUNKS)  # large chunks, one scratch each
+    for ch in prange(n_chunks):
+        spans = np.empty((height, 6), dtype=np.int64)
+        for p in range(ch * n_p // n_chunks, (ch + 1) * n_p // n_chunks):
+            cells = maps[p]
+            pose = poses[p]
+            ll = 0.0
+            sq = 0.0
+            n = 0
+            for k in range(beams.shape[0]):
+                a, s, c = beam_update_into(cells, height, width, tw, pose, beams[k], ranges[k], params, x0, y0,
+                                           res, prob, mode, spans)
+                ll += a
+                sq += s
+                n += c
+            if mode == MODE_HEURISTIC:
+                ll = -math.log(1.0 + (sq / n if n > 0 else 0.0))
+            loglik[p] = ll
 
 
 @njit(cache=True)
