@@ -154,12 +154,12 @@ class Pilot:
         return min(max(r, 0), self.shape[0] - 1), min(max(c, 0), self.shape[1] - 1)
 
     def _reachable(self, src):
-        seen, todo = {src}, [src]
-        while todo:
-            for n, _ in self.adj.get(todo.pop(), ()):
+        seen, frontier = {src}, [src]
+        while frontier:
+            for n, _ in self.adj.get(frontier.pop(), ()):
                 if n not in seen:
                     seen.add(n)
-                    todo.append(n)
+                    frontier.append(n)
         return seen
 
     def _tour(self, src, n_places, radius=np.inf):
