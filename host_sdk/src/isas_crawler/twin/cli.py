@@ -5,6 +5,13 @@ import sys
 import threading
 
 
+def usage_hint(url, secure, password):
+    """How to reach the twin from another shell: `crawler call twin` reads these two variables."""
+    if not secure:
+        return f"try: ISAS_TWIN_URL={url} crawler call twin STATUS   (REST API open)"
+    return f"try: ISAS_TWIN_URL={url} ISAS_REST_PASSWORD={password} crawler call twin STATUS"
+
+
 def register(subparsers):
     """Add the `twin` subcommand to the crawler CLI's subparsers; it runs with args.func(args)."""
     parser = subparsers.add_parser("twin", help="run the digital twin (the firmware ELF in the hil rig) behind REST",
@@ -40,6 +47,7 @@ def run(args, out=sys.stdout):
                   port=args.port) as twin:
             print(f"REST {twin.url}/arduino/", file=out, flush=True)
             print(f"pty {twin.pty}, rig speed {args.speed:g}; Ctrl-C stops", file=out, flush=True)
+            print(usage_hint(twin.url, twin.rest_config.secure_rest_api, twin.password), file=out, flush=True)
             while not stop.wait(0.5):
                 if not twin.rig.running:
                     print("crawler twin: the rig exited", file=sys.stderr)
