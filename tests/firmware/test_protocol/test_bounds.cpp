@@ -3,6 +3,7 @@
 #include <random>
 #include <string>
 #include "config.h"
+#include "line_check.h"
 #include "protocol.h"
 #include "reply.h"
 
@@ -144,16 +145,8 @@ TEST(Lines, RandomBytesAlwaysEndInAReplyOrAnError) {
     ASSERT_LE(lb.len, LINE_MAX);
     if (st == LINE_MORE) continue;
     lines++;
-    if (st == LINE_READY) {
-      Command cmd;
-      uint8_t e = proto_parse(lb.buf, lb.len, &cmd);
-      ASSERT_LE(e, ERROR_COUNT);
-      if (e == ERR_NONE) {
-        ASSERT_NE(cmd.id, CMD_NONE);
-      }
-    } else {
-      ASSERT_TRUE(lb.error == ERR_LINE_TOO_LONG || lb.error == ERR_BAD_CHARACTER);
-    }
+    bool parsed;
+    ASSERT_NO_FATAL_FAILURE(check_finished_line(lb, st, &parsed));
     line_reset(&lb);
   }
   EXPECT_GT(lines, 10000);

@@ -7,6 +7,7 @@ stack high-water mark. The Bridge half here knows only what one REST request nee
 emulation is the twin's (host_sdk). Usage: firmware_smoke.py [--rig PATH] FIRMWARE.elf
 """
 import argparse
+import importlib.util
 import json
 import os
 import sys
@@ -20,20 +21,18 @@ QUIT = bytes.fromhex("FF0000055858585858" "7FF9")
 SOUND_MPS = 343.0
 
 
-def crc16(data, crc=0xFFFF):
-    """CRC-16/MCRF4XX, as avr-libc's _crc_ccitt_update."""
-    for b in data:
-        b ^= crc & 0xFF
-        b = (b ^ (b << 4)) & 0xFF
-        crc = ((b << 8) | (crc >> 8)) ^ (b >> 4) ^ (b << 3)
-        crc &= 0xFFFF
-    return crc
+def _load_framing():
+    """The twin's Bridge framing (host_sdk), loaded by path: one implementation, and no SDK package import here."""
+    path = os.path.join(ROOT, "host_sdk", "src", "isas_crawler", "twin", "framing.py")
+    spec = importlib.util.spec_from_file_location("bridge_framing", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
-def frame(index, payload):
-    head = bytes([0xFF, index, len(payload) >> 8, len(payload) & 0xFF]) + payload
-    c = crc16(head)
-    return head + bytes([c >> 8, c & 0xFF])
+_framing = _load_framing()
+crc16 = _framing.crc16_mcrf4xx
+frame = _framing.encode
 
 
 class MiniBridge:
