@@ -4,11 +4,16 @@ from types import SimpleNamespace as NS
 
 import numpy as np
 import pytest
+from numba import njit
 
 from isas_crawler.slam import kernels as K
 from isas_crawler.slam import reference as R
 from isas_crawler.slam.beams import beam_array
-from isas_crawler.slam.grid import GridSpec, from_tiles, q_to_probability, tile_flags, to_tiles
+from isas_crawler.models import default_calibration
+from isas_crawler.slam.fastslam import FastSLAM
+from isas_crawler.slam.grid import (LINE, GridSpec, from_tiles, map_bytes, q_to_probability, tile_flags, to_tiles,
+                                    zeros_maps)
+from isas_crawler.slam.prefetch import prefetch
 from isas_crawler.slam.sensor_model import MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, SensorModel
 
 NOISE = NS(sigma0=0.003, k=0.01)
@@ -155,6 +160,28 @@ def test_tile_layout_round_trips_and_matches_the_kernel_index():
             flag = t[1, K.flag_base(h, tw) + (i >> 3) * tw + (j >> 3)]
             assert flag == int((q[1, i // 8 * 8:i // 8 * 8 + 8, j // 8 * 8:j // 8 * 8 + 8] > 0).any())
         assert t.shape[-1] == GridSpec(0.0, 0.0, 0.02, h, w).bytes_per_map
+        n_tiles = -(-h // 8) * tw
+        assert t.shape[-1] % LINE == 0 and not t[..., n_tiles * 65:].any()  # cells, flags, then zero padding
+
+
+def test_filter_maps_start_on_cache_lines_so_a_tile_is_one_line():
+    for n, (h, w) in ((1, (13, 29)), (7, (200, 200))):
+        m = zeros_maps(n, h, w)
+        assert m.shape == (n, map_bytes(h, w)) and m.dtype == np.int8 and not m.any()
+        assert all(row.ctypes.data % LINE == 0 for row in m)
+    s = FastSLAM(5, default_calibration(), size=1.0)
+    assert all(row.ctypes.data % LINE == 0 for row in s.maps)
+
+
+def test_prefetch_changes_nothing_even_past_the_end():
+    @njit
+    def touch(a):
+        for i in range(a.size + 256):
+            prefetch(a, i)
+        return a.sum()
+
+    a = np.arange(100, dtype=np.int8)
+    assert touch(a) == np.arange(100, dtype=np.int8).sum() and np.array_equal(a, np.arange(100, dtype=np.int8))
 
 
 def test_propagate_matches_reference_and_models_compose():

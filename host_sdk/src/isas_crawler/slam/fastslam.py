@@ -8,7 +8,7 @@ import numpy as np
 
 from . import kernels, reference
 from .beams import beam_array, range_array
-from .grid import GridSpec, from_tiles, ml_map, q_to_probability
+from .grid import GridSpec, from_tiles, ml_map, q_to_probability, zeros_maps
 from .sensor_model import LIKELIHOODS, MODE_MAP_ONLY, SensorModel
 
 RESAMPLE_THRESHOLD = 0.5  # resample when the normalised ESS 1 / (N sum w^2) falls below this
@@ -100,8 +100,10 @@ class FastSLAM:
         self.log_weights = np.zeros(self.n)
         self.log_score = np.zeros(self.n)  # the lineage's total log-likelihood, kept through resampling
         # numba: tiled (N, L) maps (grid.to_tiles); reference: plain (N, H, W) grids
-        shape = (self.grid.bytes_per_map,) if backend == "numba" else self.grid.shape
-        self.maps = np.zeros((self.n,) + shape, dtype=np.int8)
+        if backend == "numba":
+            self.maps = zeros_maps(self.n, self.grid.height, self.grid.width)
+        else:
+            self.maps = np.zeros((self.n,) + self.grid.shape, dtype=np.int8)
         self._loglik = np.zeros(self.n)
         self._best = 0
         self.neff = 1.0

@@ -1,7 +1,8 @@
 """Occupancy grid geometry and log-odds quantisation.
 
 Cells hold saturating int8 log-odds: q * LOG_ODDS_STEP is the log-odds l(m_i), 0 is the prior (never seen).
-int8 keeps a 4 m x 4 m map at 2 cm to 40.6 kB per particle (cells and tile flags), so 10,000 particles fit in 406 MB.
+int8 keeps a 4 m x 4 m map at 2 cm to 40.6 kB per particle (cells, tile flags and padding to a whole cache line), so
+10,000 particles fit in 406 MB.
 Row i, column j is the cell whose centre is (x0 + (j + 0.5) res, y0 + (i + 0.5) res) in the map frame.
 """
 from __future__ import annotations
@@ -17,24 +18,42 @@ UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 TILE_SHIFT = 3  # maps are stored in 8 x 8 tiles of 64 bytes, one cache line each
 TILE = 1 << TILE_SHIFT
 TILE_MASK = TILE - 1
+LINE = 64  # bytes per cache line: a map row is padded to whole lines and starts on one, so a tile is one line
 
 
 def to_tiles(q: np.ndarray) -> np.ndarray:
-    """(..., H, W) grids to the kernels' layout (..., TH * TW * 64 + TH * TW): the cells in 8 x 8 tiles (padded
-    with unknown cells), then one flag byte per tile, 1 when the tile may hold an occupied cell (q > 0)."""
+    """(..., H, W) grids to the kernels' layout (..., map_bytes(H, W)): the cells in 8 x 8 tiles (padded with
+    unknown cells), then one flag byte per tile, 1 when the tile may hold an occupied cell (q > 0), then zeros up
+    to a whole cache line."""
     h, w = q.shape[-2:]
     th, tw = -(-h // TILE), -(-w // TILE)
     pad = [(0, 0)] * (q.ndim - 2) + [(0, th * TILE - h), (0, tw * TILE - w)]
     p = np.moveaxis(np.pad(q, pad).reshape(q.shape[:-2] + (th, TILE, tw, TILE)), -3, -2)
     flags = (p > 0).any(axis=(-2, -1)).astype(np.int8).reshape(q.shape[:-2] + (th * tw,))
     cells = np.ascontiguousarray(p).reshape(q.shape[:-2] + (th * tw * TILE * TILE,))
-    return np.concatenate([cells, flags], axis=-1)
+    pad = np.zeros(q.shape[:-2] + (map_bytes(h, w) - th * tw * (TILE * TILE + 1),), dtype=np.int8)
+    return np.concatenate([cells, flags, pad], axis=-1)
+
+
+def map_bytes(height: int, width: int) -> int:
+    """Bytes of one tiled map: the 64-byte tiles, a flag byte per tile, padded to a whole cache line."""
+    n = -(-height // TILE) * -(-width // TILE)
+    return -(-n * (TILE * TILE + 1) // LINE) * LINE
+
+
+def zeros_maps(n: int, height: int, width: int) -> np.ndarray:
+    """(n, map_bytes) zeroed int8 maps whose rows start on cache lines (numpy itself aligns to 16 bytes only):
+    a tile then costs one cache miss, not two."""
+    row = map_bytes(height, width)
+    raw = np.zeros(n * row + LINE, dtype=np.int8)
+    off = -raw.ctypes.data % LINE
+    return raw[off:off + n * row].reshape(n, row)
 
 
 def tile_flags(t: np.ndarray, height: int, width: int) -> np.ndarray:
     """The flag bytes of tiled maps, (..., TH, TW)."""
     th, tw = -(-height // TILE), -(-width // TILE)
-    return t[..., th * tw * TILE * TILE:].reshape(t.shape[:-1] + (th, tw))
+    return t[..., th * tw * TILE * TILE:th * tw * (TILE * TILE + 1)].reshape(t.shape[:-1] + (th, tw))
 
 
 def from_tiles(t: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -97,8 +116,7 @@ class GridSpec:
 
     @property
     def bytes_per_map(self) -> int:
-        th, tw = self.tiles
-        return th * tw * (TILE * TILE + 1)  # int8 cells padded to whole tiles, and one flag byte per tile
+        return map_bytes(self.height, self.width)  # int8 cells in whole tiles, a flag byte per tile, line padding
 
     def world_to_cell(self, x, y):
         """(row, col) integer indices of the cells holding world points (may lie outside the grid)."""

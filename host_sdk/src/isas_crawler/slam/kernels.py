@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit, prange
 
 from .grid import TILE, TILE_MASK, TILE_SHIFT
+from .prefetch import prefetch
 from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y
 from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
@@ -260,13 +261,14 @@ def _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_cap, x0, y
 def beam_update(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode):
     """beam_update_into with its own scratch (one beam; scan_update reuses one scratch per thread)."""
     return beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode,
-                            np.empty((height, 6), dtype=np.int64))
+                            np.empty((height, 6), dtype=np.int64), cells)
 
 
 @njit(cache=True)
-def beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode, spans):
+def beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode, spans, ahead):
     """One beam on one particle's map, in one pass over its cone: reads each cell's old value for the likelihood,
-    then applies the inverse sonar model. Returns (log-likelihood (mode sonar, else 0), sum of squared changes of
+    then applies the inverse sonar model. ahead: the next particle's map, whose lines at the same offsets are
+    prefetched (prefetch.py; the map itself when there is no next). Returns (log-likelihood (mode sonar, else 0), sum of squared changes of
     p(m_i), cells changed) -- the last two feed the heuristic weight.
 
     Likelihood: log p(z | map, pose), the mixture of sensor_model.SensorModel; the same as
@@ -328,6 +330,10 @@ def beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, re
         j0, j1, e0, e1, fa, fb = spans[k, 0], spans[k, 1], spans[k, 2], spans[k, 3], spans[k, 4], spans[k, 5]
         row = (i >> TILE_SHIFT) * lt + (i & TILE_MASK) * lc
         frow = fb0 + (i >> TILE_SHIFT) * fl
+        if j0 <= j1:
+            prefetch(ahead, frow + (j0 >> TILE_SHIFT) * fc)
+            for tj in range(j0 >> TILE_SHIFT, (j1 >> TILE_SHIFT) + 1):
+                prefetch(ahead, row + tj * ct)
         if fb < fa:  # cells [fa, fb] are inside and free for sure: the fast run below
             fa, fb = -1, -2
         j = j0
@@ -417,13 +423,14 @@ def scan_update(maps, height, width, tw, poses, beams, ranges, params, x0, y0, r
         spans = np.empty((height, 6), dtype=np.int64)
         for p in range(ch * n_p // n_chunks, (ch + 1) * n_p // n_chunks):
             cells = maps[p]
+            ahead = maps[p + 1] if p + 1 < n_p else cells
             pose = poses[p]
             ll = 0.0
             sq = 0.0
             n = 0
             for k in range(beams.shape[0]):
                 a, s, c = beam_update_into(cells, height, width, tw, pose, beams[k], ranges[k], params, x0, y0,
-                                           res, prob, mode, spans)
+                                           res, prob, mode, spans, ahead)
                 ll += a
                 sq += s
                 n += c
