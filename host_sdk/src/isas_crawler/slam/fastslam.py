@@ -109,15 +109,22 @@ class FastSLAM:
         self.neff = 1.0
         self.n_resamples = 0
         self.n_updates = 0
+        self._factors = {}  # profile name -> (mean, Cholesky factor of its covariance)
         self._history = [self.poses.copy()]  # poses per step, after resampling
         self._parents = [np.arange(self.n)]  # slot of each particle's ancestor in the step before
 
     # -- filter steps -------------------------------------------------------------------------------------------
     def predict(self, motion) -> None:
         """Sample every pose from the motion model (body-frame delta ~ N(mean, cov), translate then rotate)."""
-        mean, cov = motion_mean_cov(motion, self.profiles)
+        if isinstance(motion, str) and motion in self._factors:
+            mean, chol = self._factors[motion]
+        else:
+            mean, cov = motion_mean_cov(motion, self.profiles)
+            chol = cholesky_psd(cov)
+            if isinstance(motion, str):  # a profile name: its factor is the same every step
+                self._factors[motion] = (mean, chol)
         eps = self.rng.standard_normal((self.n, 3))
-        self._k.propagate(self.poses, eps, mean, cholesky_psd(cov))
+        self._k.propagate(self.poses, eps, mean, chol)
 
     def update(self, ranges, beams=None, noise=None) -> float:
         """Weight with the scan, update the maps, resample when the ESS is low. Returns the normalised ESS.

@@ -39,7 +39,7 @@ def tile_col(j):
     return ((j >> TILE_SHIFT) << (2 * TILE_SHIFT)) + (j & TILE_MASK)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def wrap_angle(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -60,7 +60,7 @@ def propagate(poses, eps, mean, chol):
         poses[i, 2] = wrap_angle(poses[i, 2] + d2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def in_cone(dx, dy, ca, sa, tan_half, half_width, r_cap2):
     """Cell centre at offset (dx, dy) from the sensor lies in the cone: in front, |across| <= max(along
     tan(half), half_width) (half a cell, so a laser-narrow beam still covers one cell), and within r_cap."""
@@ -69,12 +69,12 @@ def in_cone(dx, dy, ca, sa, tan_half, half_width, r_cap2):
     return along >= 0.0 and abs(across) <= max(along * tan_half, half_width) and dx * dx + dy * dy <= r_cap2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _angle_in(a, centre, half):
     return abs(wrap_angle(a - centre)) <= half
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cone_rows(sy, ang, tan_half, half_width, r_cap, y0, res, height):
     """Row range [i0, i1] covering the cone (and its minimum-width strip), clipped to the grid."""
     half = math.atan(tan_half)
@@ -90,7 +90,7 @@ def cone_rows(sy, ang, tan_half, half_width, r_cap, y0, res, height):
     return max(i0, 0), min(i1, height - 1)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cone_setup(ca, sa, tan_half, half_width):
     """The cone's six half-planes a dx <= c0 + c1 dy (wedge: two edges and along >= 0; strip: two sides and
     along >= 0) as rows (kind, k0, k1): kind +1 gives dx <= k0 + k1 dy, -1 gives dx >= k0 + k1 dy, 0 means
@@ -112,7 +112,7 @@ def cone_setup(ca, sa, tan_half, half_width):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _interval(planes, k0, dy, lo, hi):
     """Intersect [lo, hi] with the three half-planes planes[k0:k0 + 3] at row offset dy; also whether a bound
     is within rounding of a cell (a kind 0 plane with k0 + k1 dy within _EPS_X of 0, or a kind +-2 plane)."""
@@ -131,7 +131,7 @@ def _interval(planes, k0, dy, lo, hi):
     return lo, hi, unsure
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cone_cols(dy, sx, planes, r_cap, x0, res, width):
     """Candidate columns [j0, j1] of the row at offset dy, and the columns [e0, e1] inside for sure: only the
     cells of [j0, j1] outside [e0, e1] need the in_cone test (those within _EPS_X of a bound, seldom any).
@@ -166,7 +166,7 @@ def cone_cols(dy, sx, planes, r_cap, x0, res, width):
     return j0, j1, max(int(math.ceil(f + d)), j0), min(int(math.floor(g - d)), j1)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cone_intervals(spans, i0, i1, sx, sy, planes, r_cap, r_free2, x0, y0, res, width):
     """cone_cols of rows i0..i1 into spans[i - i0] = (j0, j1, e0, e1, fa, fb), [fa, fb] the cells inside for
     sure with r^2 < r_free2 for sure (fa > fb: none). A pass of its own: the rows are independent, so their
@@ -186,7 +186,7 @@ def cone_intervals(spans, i0, i1, sx, sy, planes, r_cap, r_free2, x0, y0, res, w
         spans[k, 0], spans[k, 1], spans[k, 2], spans[k, 3], spans[k, 4], spans[k, 5] = j0, j1, e0, e1, fa, fb
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def walk_frame(sx, sy, ca, sa, x0, y0, height, width, tw):
     """Walk a cone along rows, or along columns when it points closer to y than to x: a line of cells costs its
     bounds, and a steep cone has fewer columns than rows. Returns the walk frame (sx, sy, ca, sa, x0, y0, lines,
@@ -199,7 +199,7 @@ def walk_frame(sx, sy, ca, sa, x0, y0, height, width, tw):
     return sx, sy, ca, sa, x0, y0, height, width, t64, TILE, 1 << (2 * TILE_SHIFT), 1, tw, 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sensor_pose(pose, beam):
     c = math.cos(pose[2])
     s = math.sin(pose[2])
@@ -207,12 +207,12 @@ def sensor_pose(pose, beam):
             pose[2] + beam[B_ANGLE])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def band_half_width(z, beam, params):
     return max(params[P_BAND_MIN], params[P_BAND_K] * (beam[B_SIGMA0] + beam[B_K] * z))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def occupied_increment(z, tan_half, res, params):
     """l_occ spread over the arc: one of the arc's cells is the echo, so each gets l_occ * min(1, w / arc width),
     w = max(occ_width, res) (at least one int8 step); a beam no wider than a cell keeps the full l_occ."""
@@ -221,7 +221,7 @@ def occupied_increment(z, tan_half, res, params):
     return int(params[P_Q_OCC]) if arc <= w else max(1, int(round(params[P_Q_OCC] * w / arc)))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def flag_base(height, tw):
     """Offset of the tile flags behind the cells (grid.to_tiles): flag of tile (ti, tj) at base + ti tw + tj."""
     return ((height + TILE_MASK) >> TILE_SHIFT) * tw << (2 * TILE_SHIFT)
@@ -396,7 +396,7 @@ def beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, re
     return ll, sq, n
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params):
     """p(z | z*) of sensor_model.SensorModel: hit around z*, unexplored band, short return, random reading."""
     p = params[P_W_RAND] / r_max
