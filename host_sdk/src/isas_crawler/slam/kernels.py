@@ -84,9 +84,9 @@ def cone_rows(sy, ang, tan_half, half_width, r_cap, y0, res, height):
         yhi = r_cap
     if _angle_in(-0.5 * math.pi, ang, half):
         ylo = -r_cap
-    pad = half_width / max(math.cos(half), 1e-3) + res
-    i0 = int(math.floor((sy + ylo - pad - y0) / res - 0.5))
-    i1 = int(math.ceil((sy + yhi + pad - y0) / res - 0.5))
+    pad = half_width / max(math.cos(half), 1e-3) + _EPS_X  # the strip's reach, and rounding
+    i0 = int(math.ceil((sy + ylo - pad - y0) / res - 0.5))  # the first row whose centre lies in the extent
+    i1 = int(math.floor((sy + yhi + pad - y0) / res - 0.5))
     return max(i0, 0), min(i1, height - 1)
 
 
