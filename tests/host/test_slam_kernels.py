@@ -8,7 +8,7 @@ from numba import njit
 
 from isas_crawler.slam import kernels as K
 from isas_crawler.slam import reference as R
-from isas_crawler.slam.beams import beam_array
+from isas_crawler.slam.beams import B_TAN_HALF, beam_array
 from isas_crawler.models import default_calibration
 from isas_crawler.slam.fastslam import FastSLAM
 from isas_crawler.slam.grid import (LINE, GridSpec, from_tiles, map_bytes, q_to_probability, tile_flags, to_tiles,
@@ -255,3 +255,41 @@ def test_plan_copies_and_copy_maps_in_place():
     expect = maps[parent].copy()
     K.copy_maps(maps, src, dst)
     assert np.array_equal(maps, expect)
+
+
+def test_no_echo_cone_test_finds_exactly_the_reference_cells():
+    """_cone_has_occupied (tile flags, widened-cone pruning) against reference.cone_mask, with the occupied cell
+    on the cone's border (just in or just out), for narrow to wide cones, short to long ranges, sensors near and
+    off the grid's edge."""
+    rng = np.random.default_rng(21)
+    g = GridSpec.around(0.0, 0.0, 1.0, 0.02)
+    outcomes = []
+    for trial in range(400):
+        ang = rng.uniform(-math.pi, math.pi)
+        cone = math.radians(rng.choice([0.5, 5.0, 15.0, 60.0, 150.0]))
+        r_cap = rng.uniform(0.05, 1.2)
+        pose = np.array([rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), ang])
+        beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=cone, max_range=2.0)], NOISE)[0]
+        mask, _ = R.cone_mask(g.shape, pose, beam, r_cap, g.x0, g.y0, g.res)
+        grown = _dilate(mask)
+        border = np.argwhere(grown & ~_erode(mask))
+        if len(border) == 0:
+            continue
+        q = np.zeros(g.shape, dtype=np.int8)
+        i, j = border[rng.integers(len(border))]
+        q[i, j] = 5
+        tiles = to_tiles(q)
+        got = K._cone_has_occupied(tiles, g.height, g.width, g.tiles[1], pose[0], pose[1], math.cos(ang),
+                                   math.sin(ang), beam[B_TAN_HALF], r_cap, g.x0, g.y0, g.res)
+        assert got == bool(mask[i, j]), (trial, pose, cone, r_cap, (i, j))
+        outcomes.append(got)
+    assert 100 < sum(outcomes) < len(outcomes) - 100  # both sides of the border were tried
+
+
+def _dilate(m):
+    p = np.pad(m, 1)
+    return m | p[:-2, 1:-1] | p[2:, 1:-1] | p[1:-1, :-2] | p[1:-1, 2:]
+
+
+def _erode(m):
+    return ~_dilate(~m)

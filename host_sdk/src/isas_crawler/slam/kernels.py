@@ -75,16 +75,29 @@ def _angle_in(a, centre, half):
 
 
 @njit(cache=True, inline="always")
-def cone_rows(sy, ang, tan_half, half_width, r_cap, y0, res, height):
-    """Row range [i0, i1] covering the cone (and its minimum-width strip), clipped to the grid."""
+def cone_extent(ang, tan_half, r_cap):
+    """Bounding box (xlo, xhi, ylo, yhi) of the wedge up to r_cap, relative to its apex: the apex, the arc's ends
+    and the arc's points at 0, 90, 180 and 270 degrees when the arc holds them."""
     half = math.atan(tan_half)
-    ylo = min(0.0, r_cap * math.sin(ang - half), r_cap * math.sin(ang + half))
-    yhi = max(0.0, r_cap * math.sin(ang - half), r_cap * math.sin(ang + half))
+    c1, s1 = r_cap * math.cos(ang - half), r_cap * math.sin(ang - half)
+    c2, s2 = r_cap * math.cos(ang + half), r_cap * math.sin(ang + half)
+    xlo, xhi, ylo, yhi = min(0.0, c1, c2), max(0.0, c1, c2), min(0.0, s1, s2), max(0.0, s1, s2)
+    if _angle_in(0.0, ang, half):
+        xhi = r_cap
+    if _angle_in(math.pi, ang, half):
+        xlo = -r_cap
     if _angle_in(0.5 * math.pi, ang, half):
         yhi = r_cap
     if _angle_in(-0.5 * math.pi, ang, half):
         ylo = -r_cap
-    pad = half_width / max(math.cos(half), 1e-3) + _EPS_X  # the strip's reach, and rounding
+    return xlo, xhi, ylo, yhi
+
+
+@njit(cache=True, inline="always")
+def cone_rows(sy, ang, tan_half, half_width, r_cap, y0, res, height):
+    """Row range [i0, i1] covering the cone (and its minimum-width strip), clipped to the grid."""
+    _, _, ylo, yhi = cone_extent(ang, tan_half, r_cap)
+    pad = half_width / max(math.cos(math.atan(tan_half)), 1e-3) + _EPS_X  # the strip's reach, and rounding
     i0 = int(math.ceil((sy + ylo - pad - y0) / res - 0.5))  # the first row whose centre lies in the extent
     i1 = int(math.floor((sy + yhi + pad - y0) / res - 0.5))
     return max(i0, 0), min(i1, height - 1)
@@ -227,33 +240,49 @@ def flag_base(height, tw):
     return ((height + TILE_MASK) >> TILE_SHIFT) * tw << (2 * TILE_SHIFT)
 
 
-@njit(cache=True)
-def _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_cap, x0, y0, res, spans):
-    """Any cell with q > 0 in the cone up to r_cap (stops at the first row holding one). Reads only the flags
-    of the tiles a row crosses, and the cells of flagged tiles: a no-echo cone is mostly over unflagged tiles."""
+@njit(cache=True, inline="always")
+def _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_cap, x0, y0, res):
+    """Any cell with q > 0 in the cone up to r_cap, the same cells as reference.cone_mask finds.
+
+    Tile by tile over the cone's bounding box: one flag byte per 64 cells says whether a tile can hold one (a
+    no-echo cone mostly crosses free space, so most tiles end here); a flagged tile is skipped when its centre
+    lies farther than rho (the farthest cell centre from it) from the cone, i.e. outside the cone widened by rho:
+    along < -rho, r > r_cap + rho, or |across| beyond both the wedge widened by rho / cos(half) and the strip
+    widened by rho. The cells of the remaining tiles are tested one by one with in_cone."""
     hw = 0.5 * res
     r_cap2 = r_cap * r_cap
+    half = math.atan(t)
+    ang = math.atan2(sa, ca)
+    xlo, xhi, ylo, yhi = cone_extent(ang, t, r_cap)
+    pad = hw / max(math.cos(half), 1e-3) + _EPS_X
+    inv = 1.0 / res
+    i0 = max(int(math.floor((sy + ylo - pad - y0) * inv)), 0)
+    i1 = min(int(math.floor((sy + yhi + pad - y0) * inv)), height - 1)
+    j0 = max(int(math.floor((sx + xlo - pad - x0) * inv)), 0)
+    j1 = min(int(math.floor((sx + xhi + pad - x0) * inv)), width - 1)
+    if i1 < i0 or j1 < j0:
+        return False
+    rho = (TILE - 1) * 0.5 * math.sqrt(2.0) * res * (1.0 + 1e-9) + _EPS_X
+    wedge_pad = rho / max(math.cos(half), 1e-3)
+    r_out2 = (r_cap + rho) * (r_cap + rho)
     fb0 = flag_base(height, tw)
-    sx, sy, ca, sa, x0, y0, lines, width, lt, lc, ct, cc, fl, fc = walk_frame(sx, sy, ca, sa, x0, y0, height, width,
-                                                                              tw)
-    i0, i1 = cone_rows(sy, math.atan2(sa, ca), t, hw, r_cap, y0, res, lines)
-    cone_intervals(spans, i0, i1, sx, sy, cone_setup(ca, sa, t, hw), r_cap, -1.0, x0, y0, res, width)
-    for i in range(i0, i1 + 1):
-        dy = y0 + (i + 0.5) * res - sy
-        k = i - i0
-        j0, j1, e0, e1 = spans[k, 0], spans[k, 1], spans[k, 2], spans[k, 3]
-        if j1 < j0:
-            continue
-        frow = fb0 + (i >> TILE_SHIFT) * fl
-        row = (i >> TILE_SHIFT) * lt + (i & TILE_MASK) * lc
+    for ti in range(i0 >> TILE_SHIFT, (i1 >> TILE_SHIFT) + 1):
+        cy = y0 + ((ti << TILE_SHIFT) + 0.5 * TILE) * res - sy
         for tj in range(j0 >> TILE_SHIFT, (j1 >> TILE_SHIFT) + 1):
-            if cells[frow + tj * fc] == 0:
+            if cells[fb0 + ti * tw + tj] == 0:
                 continue
-            base = row + tj * ct
-            for j in range(max(j0, tj << TILE_SHIFT), min(j1, (tj << TILE_SHIFT) + TILE_MASK) + 1):
-                if cells[base + (j & TILE_MASK) * cc] > 0 and (e0 <= j <= e1 or in_cone(x0 + (j + 0.5) * res - sx,
-                                                                                        dy, ca, sa, t, hw, r_cap2)):
-                    return True
+            cx = x0 + ((tj << TILE_SHIFT) + 0.5 * TILE) * res - sx
+            along = cx * ca + cy * sa
+            across = abs(cy * ca - cx * sa)
+            if along < -rho or cx * cx + cy * cy > r_out2 or (across > along * t + wedge_pad and across > hw + rho):
+                continue
+            base = ((ti * tw + tj) << (2 * TILE_SHIFT))
+            for u in range(TILE * TILE):
+                if cells[base + u] > 0:
+                    i = (ti << TILE_SHIFT) + (u >> TILE_SHIFT)
+                    j = (tj << TILE_SHIFT) + (u & TILE_MASK)
+                    if in_cone(x0 + (j + 0.5) * res - sx, y0 + (i + 0.5) * res - sy, ca, sa, t, hw, r_cap2):
+                        return True
     return False
 
 
@@ -289,7 +318,7 @@ def beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, re
     b = 0.0
     if no_echo:
         if want_ll:
-            hit = _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_max, x0, y0, res, spans)
+            hit = _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_max, x0, y0, res)
             ll = params[P_TEMPER] * math.log(params[P_P_NOECHO_OBSTACLE] if hit else params[P_P_NOECHO_CLEAR])
         r_free = min(params[P_NOECHO_FREE_RANGE], r_max)
         q_occ = 0
