@@ -293,3 +293,30 @@ def _dilate(m):
 
 def _erode(m):
     return ~_dilate(~m)
+
+
+def test_cone_cells_match_the_reference_for_many_geometries():
+    """One beam at a time on a map with walls: exact angles (0, 45, 90 degrees: the rows' bounds meet cell centres),
+    narrow to wide cones, short to long readings and no echo, sensors near the grid's edge; maps bit-identical
+    and the log-likelihood equal to the reference's."""
+    rng = np.random.default_rng(33)
+    g = GridSpec.around(0.0, 0.0, 1.2, 0.02)
+    params = SensorModel().vector()
+    prob = q_to_probability()
+    base = sparse_maps(rng, 1, g.shape, share=0.01)[0]
+    for trial in range(300):
+        exact = trial % 3 == 0
+        ang = rng.integers(-4, 5) * math.pi / 4 if exact else rng.uniform(-math.pi, math.pi)
+        xy = np.round(rng.uniform(-0.7, 0.7, 2) / g.res) * g.res if exact else rng.uniform(-0.7, 0.7, 2)
+        pose = np.array([xy[0], xy[1], ang])
+        cone = math.radians(rng.choice([0.5, 5.0, 15.0, 60.0, 150.0]))
+        beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=cone, max_range=1.0)], NOISE)[0]
+        z = math.nan if trial % 7 == 0 else rng.uniform(0.02, 1.1)
+        m_r = base.copy()
+        ll_r = R.beam_log_likelihood(m_r, pose, beam, z, params, g.x0, g.y0, g.res)
+        R.beam_map_update(m_r, pose, beam, z, params, g.x0, g.y0, g.res, prob)
+        m_k = to_tiles(base)
+        ll_k, _, _ = K.beam_update(m_k, g.height, g.width, g.tiles[1], pose, beam, z, params, g.x0, g.y0, g.res,
+                                   prob, MODE_SONAR)
+        assert np.array_equal(from_tiles(m_k, g.height, g.width), m_r), (trial, pose, cone, z)
+        assert ll_k == pytest.approx(ll_r, rel=1e-12, abs=1e-12), (trial, pose, cone, z)

@@ -128,7 +128,9 @@ def cone_setup(ca, sa, tan_half, half_width):
 @njit(cache=True, inline="always")
 def _interval(planes, k0, dy, lo, hi):
     """Intersect [lo, hi] with the three half-planes planes[k0:k0 + 3] at row offset dy; also whether a bound
-    is within rounding of a cell (a kind 0 plane with k0 + k1 dy within _EPS_X of 0, or a kind +-2 plane)."""
+    is within rounding of a cell (a kind 0 plane with k0 + k1 dy within _EPS_X of 0, or a kind +-2 plane).
+    A kind 0 plane rules the row out only when k0 + k1 dy < -_EPS_X: its dropped term a dx (|a| < _EPS_A) can
+    still let cells of a row with a slightly negative value in, and in_cone decides those."""
     unsure = False
     for k in range(k0, k0 + 3):
         kind = planes[k, 0]
@@ -137,7 +139,7 @@ def _interval(planes, k0, dy, lo, hi):
             hi = min(hi, v)
         elif kind < 0.0:
             lo = max(lo, v)
-        elif v < 0.0:
+        elif v < -_EPS_X:
             hi = lo - 1.0
         if kind == 0.0 and abs(v) < _EPS_X or abs(kind) > 1.0:
             unsure = True
