@@ -26,6 +26,7 @@ _A_EXACT = 1e-6  # a half-plane's a above this: its bound dx = k0 + k1 dy is exa
 _EPS_X = 1e-7  # metres: cells within this of a row's computed bound get the exact in_cone test
 _W_EXACT = 1e-4  # metres: rows where the range disk is narrower than this are tested cell by cell
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
+_BIG = 1e300  # a row bound that never binds
 
 
 @njit(cache=True)
@@ -104,100 +105,86 @@ def cone_rows(sy, ang, tan_half, half_width, r_cap, y0, res, height):
 
 
 @njit(cache=True, inline="always")
-def cone_setup(ca, sa, tan_half, half_width):
-    """The cone's six half-planes a dx <= c0 + c1 dy (wedge: two edges and along >= 0; strip: two sides and
-    along >= 0) as rows (kind, k0, k1): kind +1 gives dx <= k0 + k1 dy, -1 gives dx >= k0 + k1 dy, 0 means
-    feasible only where k0 + k1 dy >= 0; kind +-2 is +-1 with a so small that k0 + k1 dy is not exact to
-    _EPS_X (cone_cols then tests each cell). Done once per beam so that each row costs a few multiply-adds."""
-    t = tan_half
-    planes = ((-sa - t * ca, 0.0, -(ca - t * sa)), (sa - t * ca, 0.0, ca + t * sa), (-ca, 0.0, sa),
-              (-sa, half_width, -ca), (sa, half_width, ca), (-ca, 0.0, sa))
-    out = np.empty((6, 3))
-    for k in range(6):
-        a, c0, c1 = planes[k]
-        kind = 1.0 if abs(a) >= _A_EXACT else 2.0
-        if a > _EPS_A:
-            out[k, 0], out[k, 1], out[k, 2] = kind, c0 / a, c1 / a
-        elif a < -_EPS_A:
-            out[k, 0], out[k, 1], out[k, 2] = -kind, c0 / a, c1 / a
-        else:
-            out[k, 0], out[k, 1], out[k, 2] = 0.0, c0, c1
-    return out
+def _plane(a, c0, c1):
+    """The half-plane a dx <= c0 + c1 dy as bounds on a row at offset dy: a > 0 gives dx <= c0 / a + (c1 / a) dy,
+    a < 0 gives dx >= the same, |a| <= _EPS_A leaves a condition on the row alone, c0 + c1 dy >= 0. Returns
+    (lower k0, k1, upper k0, k1, condition k0, k1, inexact): the slots a plane does not use hold -+_BIG, which
+    never bind; inexact when a is so small (< _A_EXACT) that k0 + k1 dy is not exact to _EPS_X."""
+    inexact = _EPS_A < abs(a) < _A_EXACT
+    if a > _EPS_A:
+        return -_BIG, 0.0, c0 / a, c1 / a, _BIG, 0.0, inexact
+    if a < -_EPS_A:
+        return c0 / a, c1 / a, _BIG, 0.0, _BIG, 0.0, inexact
+    return -_BIG, 0.0, _BIG, 0.0, c0, c1, False
 
 
 @njit(cache=True, inline="always")
-def _interval(planes, k0, dy, lo, hi):
-    """Intersect [lo, hi] with the three half-planes planes[k0:k0 + 3] at row offset dy; also whether a bound
-    is within rounding of a cell (a kind 0 plane with k0 + k1 dy within _EPS_X of 0, or a kind +-2 plane).
-    A kind 0 plane rules the row out only when k0 + k1 dy < -_EPS_X: its dropped term a dx (|a| < _EPS_A) can
-    still let cells of a row with a slightly negative value in, and in_cone decides those."""
-    unsure = False
-    for k in range(k0, k0 + 3):
-        kind = planes[k, 0]
-        v = planes[k, 1] + planes[k, 2] * dy
-        if kind > 0.0:
-            hi = min(hi, v)
-        elif kind < 0.0:
-            lo = max(lo, v)
-        elif v < -_EPS_X:
-            hi = lo - 1.0
-        if kind == 0.0 and abs(v) < _EPS_X or abs(kind) > 1.0:
-            unsure = True
-    return lo, hi, unsure
+def _half(p, q, r, dy, w):
+    """The row interval [lo, hi] of three half-planes (_plane results) and the disk |dx| <= w, whether it is
+    empty, and whether a bound is within rounding of a cell (an inexact plane, or a row condition within _EPS_X
+    of 0). A row condition rules the row out only below -_EPS_X: the term a dx it drops (|a| <= _EPS_A) can still
+    let a cell of a row with a slightly negative value in, and in_cone decides those."""
+    lo = max(-w, p[0] + p[1] * dy, q[0] + q[1] * dy, r[0] + r[1] * dy)
+    hi = min(w, p[2] + p[3] * dy, q[2] + q[3] * dy, r[2] + r[3] * dy)
+    u, v, x = p[4] + p[5] * dy, q[4] + q[5] * dy, r[4] + r[5] * dy
+    empty = hi < lo or u < -_EPS_X or v < -_EPS_X or x < -_EPS_X
+    unsure = p[6] or q[6] or r[6] or abs(u) < _EPS_X or abs(v) < _EPS_X or abs(x) < _EPS_X
+    return lo, hi, empty, unsure
 
 
 @njit(cache=True, inline="always")
-def cone_cols(dy, sx, planes, r_cap, x0, res, width):
-    """Candidate columns [j0, j1] of the row at offset dy, and the columns [e0, e1] inside for sure: only the
-    cells of [j0, j1] outside [e0, e1] need the in_cone test (those within _EPS_X of a bound, seldom any).
+def cone_intervals(spans, i0, i1, sx, sy, ca, sa, t, hw, r_cap, r_free2, x0, y0, res, width):
+    """Rows i0..i1 of the cone into spans[i - i0] = (j0, j1, e0, e1, fa, fb): the candidate columns [j0, j1],
+    the columns [e0, e1] inside for sure (only the cells of [j0, j1] outside it need the in_cone test: those
+    within _EPS_X of a bound, seldom any), and [fa, fb] those also with r^2 < r_free2 for sure (fa > fb: none).
 
-    The cone is the union of the wedge and the minimum-width strip, each convex: their row intervals are exact.
-    When the two overlap, their hull is the row's exact interval; when they do not (rows near the apex of a
-    narrow cone), or a bound is not exact (see _interval), every cell of the hull is tested."""
-    rem = r_cap * r_cap - dy * dy
-    if rem < 0.0:
-        return 0, -1, 0, -1
-    w = math.sqrt(rem)
-    lo, hi, unsure = _interval(planes, 0, dy, -w, w)
-    lo2, hi2, unsure2 = _interval(planes, 3, dy, -w, w)
-    full = unsure or unsure2 or w < _W_EXACT
-    if hi < lo:
-        lo, hi = lo2, hi2
-    elif hi2 >= lo2:
-        full = full or lo2 > hi or lo > hi2
-        lo, hi = min(lo, lo2), max(hi, hi2)
-    if hi < lo:
-        return 0, -1, 0, -1
+    The cone is the union of the wedge (two edges and along >= 0) and the minimum-width strip (two sides and
+    along >= 0), each convex, so each gives an exact row interval; set up once per beam, a row then costs a few
+    multiply-adds and a square root. When the two overlap, their hull is the row's exact interval; when they
+    do not (rows near the apex of a narrow cone), or a bound is not exact (see _half), every cell of the hull
+    is tested. A pass of its own: the rows are independent, so their sqrt chains overlap."""
+    w1 = _plane(-sa - t * ca, 0.0, -(ca - t * sa))
+    w2 = _plane(sa - t * ca, 0.0, ca + t * sa)
+    w3 = _plane(-ca, 0.0, sa)
+    s1 = _plane(-sa, hw, -ca)
+    s2 = _plane(sa, hw, ca)
     inv = 1.0 / res  # a product, not a quotient, per bound: _EPS_X covers its rounding
     d = _EPS_X * inv
-    f = (sx + lo - x0) * inv - 0.5  # column index whose centre lies on the lower bound
-    g = (sx + hi - x0) * inv - 0.5
-    j0 = max(int(math.ceil(f - d)), 0)
-    j1 = min(int(math.floor(g + d)), width - 1)
-    if full:
-        j0 = max(int(math.floor(f)), 0)  # the old, wider hull: every cell is tested anyway
-        j1 = min(int(math.ceil(g)), width - 1)
-        return j0, j1, j1 + 1, j1
-    return j0, j1, max(int(math.ceil(f + d)), j0), min(int(math.floor(g - d)), j1)
-
-
-@njit(cache=True, inline="always")
-def cone_intervals(spans, i0, i1, sx, sy, planes, r_cap, r_free2, x0, y0, res, width):
-    """cone_cols of rows i0..i1 into spans[i - i0] = (j0, j1, e0, e1, fa, fb), [fa, fb] the cells inside for
-    sure with r^2 < r_free2 for sure (fa > fb: none). A pass of its own: the rows are independent, so their
-    sqrt and division chains overlap, where inside the cell walk each row would wait for its own."""
-    inv = 1.0 / res
-    d = _EPS_X * inv
+    r_cap2 = r_cap * r_cap
     for i in range(i0, i1 + 1):
         dy = y0 + (i + 0.5) * res - sy
-        j0, j1, e0, e1 = cone_cols(dy, sx, planes, r_cap, x0, res, width)
+        k = i - i0
+        spans[k, 0], spans[k, 1], spans[k, 2], spans[k, 3], spans[k, 4], spans[k, 5] = 0, -1, 0, -1, 0, -1
+        rem = r_cap2 - dy * dy
+        if rem < 0.0:
+            continue
+        w = math.sqrt(rem)
+        lo, hi, empty, unsure = _half(w1, w2, w3, dy, w)
+        lo2, hi2, empty2, unsure2 = _half(s1, s2, w3, dy, w)
+        full = unsure or unsure2 or w < _W_EXACT
+        if empty:
+            if empty2:
+                continue
+            lo, hi = lo2, hi2
+        elif not empty2:
+            full = full or lo2 > hi or lo > hi2
+            lo, hi = min(lo, lo2), max(hi, hi2)
+        f = (sx + lo - x0) * inv - 0.5  # column index whose centre lies on the lower bound
+        g = (sx + hi - x0) * inv - 0.5
+        if full:  # the wider hull: every cell is tested
+            j0 = max(int(math.floor(f)), 0)
+            j1 = min(int(math.ceil(g)), width - 1)
+            e0, e1 = j1 + 1, j1
+        else:
+            j0 = max(int(math.ceil(f - d)), 0)
+            j1 = min(int(math.floor(g + d)), width - 1)
+            e0, e1 = max(int(math.ceil(f + d)), j0), min(int(math.floor(g - d)), j1)
         fa, fb = 0, -1
         rem = r_free2 - dy * dy
         if rem > _W_EXACT * _W_EXACT:
             wf = math.sqrt(rem)
             fa = max(e0, int(math.ceil((sx - wf - x0) * inv - 0.5 + d)))
             fb = min(e1, int(math.floor((sx + wf - x0) * inv - 0.5 - d)))
-        k = i - i0
         spans[k, 0], spans[k, 1], spans[k, 2], spans[k, 3], spans[k, 4], spans[k, 5] = j0, j1, e0, e1, fa, fb
 
 
@@ -352,8 +339,7 @@ def beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, re
     sx, sy, ca, sa, x0, y0, lines, width, lt, lc, ct, cc, fl, fc = walk_frame(sx, sy, ca, sa, x0, y0, height, width,
                                                                               tw)
     i0, i1 = cone_rows(sy, math.atan2(sa, ca), t, hw, r_cap, y0, res, lines)
-    cone_intervals(spans, i0, i1, sx, sy, cone_setup(ca, sa, t, hw), r_cap, -1.0 if heuristic else r_free2, x0, y0,
-                   res, width)
+    cone_intervals(spans, i0, i1, sx, sy, ca, sa, t, hw, r_cap, -1.0 if heuristic else r_free2, x0, y0, res, width)
     for i in range(i0, i1 + 1):
         dy = y0 + (i + 0.5) * res - sy
         dy2 = dy * dy
