@@ -71,34 +71,39 @@ def in_cone(dx, dy, ca, sa, tan_half, half_width, r_cap2):
 
 
 @njit(cache=True, inline="always")
-def _angle_in(a, centre, half):
-    return abs(wrap_angle(a - centre)) <= half
+def half_cos(tan_half):
+    """cos(half) of a cone from tan(half), without trigonometry: 1 / sqrt(1 + tan^2)."""
+    return 1.0 / math.sqrt(1.0 + tan_half * tan_half)
 
 
 @njit(cache=True, inline="always")
-def cone_extent(ang, tan_half, r_cap):
-    """Bounding box (xlo, xhi, ylo, yhi) of the wedge up to r_cap, relative to its apex: the apex, the arc's ends
-    and the arc's points at 0, 90, 180 and 270 degrees when the arc holds them."""
-    half = math.atan(tan_half)
-    c1, s1 = r_cap * math.cos(ang - half), r_cap * math.sin(ang - half)
-    c2, s2 = r_cap * math.cos(ang + half), r_cap * math.sin(ang + half)
+def cone_extent(ca, sa, tan_half, r_cap):
+    """Bounding box (xlo, xhi, ylo, yhi) of the wedge up to r_cap, relative to its apex, for a beam along
+    (ca, sa) = (cos, sin) of its angle: the apex, the arc's ends, and the arc's points at 0, 90, 180 and 270
+    degrees when the arc holds them (a direction lies in the arc when its cosine to the axis is >= cos(half)).
+    No trigonometry: the ends' directions come from the angle-sum formulas. Rounding moves the box by about
+    1e-16 m, which the callers' _EPS_X padding covers."""
+    ch = half_cos(tan_half)
+    sh = tan_half * ch
+    c1, s1 = r_cap * (ca * ch + sa * sh), r_cap * (sa * ch - ca * sh)
+    c2, s2 = r_cap * (ca * ch - sa * sh), r_cap * (sa * ch + ca * sh)
     xlo, xhi, ylo, yhi = min(0.0, c1, c2), max(0.0, c1, c2), min(0.0, s1, s2), max(0.0, s1, s2)
-    if _angle_in(0.0, ang, half):
+    if ca >= ch:
         xhi = r_cap
-    if _angle_in(math.pi, ang, half):
+    if -ca >= ch:
         xlo = -r_cap
-    if _angle_in(0.5 * math.pi, ang, half):
+    if sa >= ch:
         yhi = r_cap
-    if _angle_in(-0.5 * math.pi, ang, half):
+    if -sa >= ch:
         ylo = -r_cap
     return xlo, xhi, ylo, yhi
 
 
 @njit(cache=True, inline="always")
-def cone_rows(sy, ang, tan_half, half_width, r_cap, y0, res, height):
+def cone_rows(sy, ca, sa, tan_half, half_width, r_cap, y0, res, height):
     """Row range [i0, i1] covering the cone (and its minimum-width strip), clipped to the grid."""
-    _, _, ylo, yhi = cone_extent(ang, tan_half, r_cap)
-    pad = half_width / max(math.cos(math.atan(tan_half)), 1e-3) + _EPS_X  # the strip's reach, and rounding
+    _, _, ylo, yhi = cone_extent(ca, sa, tan_half, r_cap)
+    pad = half_width / max(half_cos(tan_half), 1e-3) + _EPS_X  # the strip's reach, and rounding
     i0 = int(math.ceil((sy + ylo - pad - y0) / res - 0.5))  # the first row whose centre lies in the extent
     i1 = int(math.floor((sy + yhi + pad - y0) / res - 0.5))
     return max(i0, 0), min(i1, height - 1)
@@ -202,9 +207,8 @@ def walk_frame(sx, sy, ca, sa, x0, y0, height, width, tw):
 
 
 @njit(cache=True, inline="always")
-def sensor_pose(pose, beam):
-    c = math.cos(pose[2])
-    s = math.sin(pose[2])
+def sensor_pose(pose, c, s, beam):
+    """The beam's apex and angle in the map frame; (c, s) = (cos, sin) of the pose's heading."""
     return (pose[0] + c * beam[B_X] - s * beam[B_Y], pose[1] + s * beam[B_X] + c * beam[B_Y],
             pose[2] + beam[B_ANGLE])
 
@@ -240,10 +244,9 @@ def _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_cap, x0, y
     widened by rho. The cells of the remaining tiles are tested one by one with in_cone."""
     hw = 0.5 * res
     r_cap2 = r_cap * r_cap
-    half = math.atan(t)
-    ang = math.atan2(sa, ca)
-    xlo, xhi, ylo, yhi = cone_extent(ang, t, r_cap)
-    pad = hw / max(math.cos(half), 1e-3) + _EPS_X
+    ch = max(half_cos(t), 1e-3)
+    xlo, xhi, ylo, yhi = cone_extent(ca, sa, t, r_cap)
+    pad = hw / ch + _EPS_X
     inv = 1.0 / res
     i0 = max(int(math.floor((sy + ylo - pad - y0) * inv)), 0)
     i1 = min(int(math.floor((sy + yhi + pad - y0) * inv)), height - 1)
@@ -252,7 +255,7 @@ def _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_cap, x0, y
     if i1 < i0 or j1 < j0:
         return False
     rho = (TILE - 1) * 0.5 * math.sqrt(2.0) * res * (1.0 + 1e-9) + _EPS_X
-    wedge_pad = rho / max(math.cos(half), 1e-3)
+    wedge_pad = rho / ch
     r_out2 = (r_cap + rho) * (r_cap + rho)
     fb0 = flag_base(height, tw)
     for ti in range(i0 >> TILE_SHIFT, (i1 >> TILE_SHIFT) + 1):
@@ -278,20 +281,21 @@ def _cone_has_occupied(cells, height, width, tw, sx, sy, ca, sa, t, r_cap, x0, y
 @njit(cache=True)
 def beam_update(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode):
     """beam_update_into with its own scratch (one beam; scan_update reuses one scratch per thread)."""
-    return beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode,
-                            np.empty((height, 6), dtype=np.int64), cells)
+    return beam_update_into(cells, height, width, tw, pose, math.cos(pose[2]), math.sin(pose[2]), beam, z, params,
+                            x0, y0, res, prob, mode, np.empty((height, 6), dtype=np.int64), cells)
 
 
 @njit(cache=True)
-def beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, res, prob, mode, spans, ahead):
+def beam_update_into(cells, height, width, tw, pose, c, s, beam, z, params, x0, y0, res, prob, mode, spans, ahead):
     """One beam on one particle's map, in one pass over its cone: reads each cell's old value for the likelihood,
-    then applies the inverse sonar model. ahead: the next particle's map, whose lines at the same offsets are
-    prefetched (prefetch.py; the map itself when there is no next). Returns (log-likelihood (mode sonar, else 0), sum of squared changes of
+    then applies the inverse sonar model. (c, s): cos and sin of the pose's heading, once per particle. ahead:
+    the next particle's map, whose lines at the same offsets are prefetched (prefetch.py; the map itself when
+    there is no next). Returns (log-likelihood (mode sonar, else 0), sum of squared changes of
     p(m_i), cells changed) -- the last two feed the heuristic weight.
 
     Likelihood: log p(z | map, pose), the mixture of sensor_model.SensorModel; the same as
     reference.beam_log_likelihood on the map before this beam, followed by reference.beam_map_update."""
-    sx, sy, ang = sensor_pose(pose, beam)
+    sx, sy, ang = sensor_pose(pose, c, s, beam)
     ca = math.cos(ang)
     sa = math.sin(ang)
     t = beam[B_TAN_HALF]
@@ -338,7 +342,7 @@ def beam_update_into(cells, height, width, tw, pose, beam, z, params, x0, y0, re
     fb0 = flag_base(height, tw)
     sx, sy, ca, sa, x0, y0, lines, width, lt, lc, ct, cc, fl, fc = walk_frame(sx, sy, ca, sa, x0, y0, height, width,
                                                                               tw)
-    i0, i1 = cone_rows(sy, math.atan2(sa, ca), t, hw, r_cap, y0, res, lines)
+    i0, i1 = cone_rows(sy, ca, sa, t, hw, r_cap, y0, res, lines)
     cone_intervals(spans, i0, i1, sx, sy, ca, sa, t, hw, r_cap, -1.0 if heuristic else r_free2, x0, y0, res, width)
     for i in range(i0, i1 + 1):
         dy = y0 + (i + 0.5) * res - sy
@@ -442,15 +446,17 @@ def scan_update(maps, height, width, tw, poses, beams, ranges, params, x0, y0, r
             cells = maps[p]
             ahead = maps[p + 1] if p + 1 < n_p else cells
             pose = poses[p]
+            c = math.cos(pose[2])
+            s = math.sin(pose[2])
             ll = 0.0
             sq = 0.0
             n = 0
             for k in range(beams.shape[0]):
-                a, s, c = beam_update_into(cells, height, width, tw, pose, beams[k], ranges[k], params, x0, y0,
-                                           res, prob, mode, spans, ahead)
-                ll += a
-                sq += s
-                n += c
+                dl, dq, dn = beam_update_into(cells, height, width, tw, pose, c, s, beams[k], ranges[k], params, x0,
+                                              y0, res, prob, mode, spans, ahead)
+                ll += dl
+                sq += dq
+                n += dn
             if mode == MODE_HEURISTIC:
                 ll = -math.log(1.0 + (sq / n if n > 0 else 0.0))
             loglik[p] = ll
