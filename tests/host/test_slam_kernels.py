@@ -13,7 +13,7 @@ from isas_crawler.models import default_calibration
 from isas_crawler.slam.fastslam import FastSLAM
 from isas_crawler.slam.grid import (LINE, GridSpec, from_tiles, map_bytes, q_to_probability, tile_flags, to_tiles,
                                     zeros_maps)
-from isas_crawler.slam.prefetch import prefetch
+from isas_crawler.slam.memory import prefetch, stream_copy
 from isas_crawler.slam.sensor_model import MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, SensorModel
 
 NOISE = NS(sigma0=0.003, k=0.01)
@@ -173,6 +173,14 @@ def test_filter_maps_start_on_cache_lines_so_a_tile_is_one_line():
     assert all(row.ctypes.data % LINE == 0 for row in s.maps)
 
 
+def test_stream_copy_copies_whole_lines():
+    src = zeros_maps(1, 40, 40)[0]
+    src[:] = np.random.default_rng(4).integers(-128, 128, src.shape)
+    dst = zeros_maps(1, 40, 40)[0]
+    njit(lambda d, s: stream_copy(d, s))(dst, src)
+    assert np.array_equal(dst, src) and dst.size % LINE == 0
+
+
 def test_prefetch_changes_nothing_even_past_the_end():
     @njit
     def touch(a):
@@ -251,10 +259,12 @@ def test_plan_copies_and_copy_maps_in_place():
     # the resampled population, as a multiset, is exactly the drawn one; no source is overwritten
     assert sorted(parent.tolist()) == sorted(idx.tolist())
     assert not set(src.tolist()) & set(dst.tolist())
-    maps = rng.integers(-127, 128, (n, 5, 7)).astype(np.int8)
-    expect = maps[parent].copy()
-    K.copy_maps(maps, src, dst)
-    assert np.array_equal(maps, expect)
+    aligned = zeros_maps(n, 13, 29)  # whole cache lines: streaming stores
+    aligned[:] = rng.integers(-127, 128, aligned.shape)
+    for maps in (aligned, rng.integers(-127, 128, (n, 35)).astype(np.int8)):  # and a plain copy
+        expect = maps[parent].copy()
+        K.copy_maps(maps, src, dst)
+        assert np.array_equal(maps, expect)
 
 
 def test_no_echo_cone_test_finds_exactly_the_reference_cells():

@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit, prange
 
 from .grid import TILE, TILE_MASK, TILE_SHIFT
-from .prefetch import prefetch
+from .memory import prefetch, stream_copy
 from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y
 from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
@@ -289,7 +289,7 @@ def beam_update(cells, height, width, tw, pose, beam, z, params, x0, y0, res, pr
 def beam_update_into(cells, height, width, tw, pose, c, s, beam, z, params, x0, y0, res, prob, mode, spans, ahead):
     """One beam on one particle's map, in one pass over its cone: reads each cell's old value for the likelihood,
     then applies the inverse sonar model. (c, s): cos and sin of the pose's heading, once per particle. ahead:
-    the next particle's map, whose lines at the same offsets are prefetched (prefetch.py; the map itself when
+    the next particle's map, whose lines at the same offsets are prefetched (memory.py; the map itself when
     there is no next). Returns (log-likelihood (mode sonar, else 0), sum of squared changes of
     p(m_i), cells changed) -- the last two feed the heuristic weight.
 
@@ -533,6 +533,11 @@ def plan_copies(idx):
 
 @njit(cache=True, parallel=True)
 def copy_maps(maps, src, dst):
-    """maps[dst[k]] = maps[src[k]]; sources are never destinations (plan_copies), so this is safe in parallel."""
+    """maps[dst[k]] = maps[src[k]]; sources are never destinations (plan_copies), so this is safe in parallel.
+    Rows on whole cache lines (grid.zeros_maps) are copied with streaming stores (memory.stream_copy)."""
+    streaming = maps.shape[1] % 64 == 0 and maps.ctypes.data % 64 == 0
     for k in prange(src.shape[0]):
-        maps[dst[k]] = maps[src[k]]
+        if streaming:
+            stream_copy(maps[dst[k]], maps[src[k]])
+        else:
+            maps[dst[k]] = maps[src[k]]
