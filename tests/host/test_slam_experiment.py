@@ -3,6 +3,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 from isas_crawler.slam.experiment import MAP_MARGIN, make_filter, map_quality, rasterise, run_experiment
 
@@ -73,3 +74,22 @@ def test_bench_slam_json(capsys):
         assert math.isclose(r["speedup_vs_reference"], r["updates_per_s"] / r["reference_updates_per_s"])
         assert r["bytes_per_particle"] >= 200 * 200
     assert rows[30]["reference_scaled"] and not rows[1]["reference_scaled"]
+
+
+def test_prior_map_gives_every_particle_the_scene():
+    from isas_crawler import sim as simmod
+    from isas_crawler.slam.experiment import PRIOR_Q, set_prior_map
+    scene = simmod.load_scene(simmod.default_scene_path())
+    f = make_filter(3, start=scene.start, walls=scene.walls, seed=1)
+    truth = rasterise(scene, f.grid)
+    for kind, occupied, free in (("truth", True, True), ("walls", True, False), ("free", False, True)):
+        set_prior_map(f, scene, kind)
+        for k in range(f.n):
+            q = f.log_odds(k)
+            assert bool((q[truth == 1] == PRIOR_Q).all()) == occupied and (q == PRIOR_Q).any() == occupied
+            assert (q == -PRIOR_Q).any() == free and not (q[truth == 1] < 0).any()
+    with pytest.raises(ValueError, match="prior_map"):
+        set_prior_map(f, scene, "sketch")
+    short = ["forward"] * 8 + ["turn_left"] * 3
+    known = run_experiment(particles=50, seed=3, route=short, prior_map="truth").metrics
+    assert known["prior_map"] == "truth" and known["max_error_m"] < 0.05

@@ -1,6 +1,7 @@
 """The accuracy table of docs/slam.md: medians over seeds of the simulated experiment (experiment.py).
 
     python -m isas_crawler.slam.accuracy [--seeds 10] [--particles 1,1000] [--json FILE]
+    python -m isas_crawler.slam.accuracy --prior-maps [--seeds 10]   (localisation against mapping, 1,000 particles)
 """
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import time
 
 import numpy as np
 
-from .experiment import run_experiment
+from .experiment import PRIOR_MAPS, run_experiment
 
 COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "path_max_error_m", "map_accuracy", "map_wall_recall")
 
@@ -47,6 +48,29 @@ def run(seeds=10, particles=(1, 1000), heading_deg=10.0, progress=None):
     return rows
 
 
+def run_prior_maps(seeds=10, particles=1000, progress=None):
+    """The experiment with the scene given to the filter beforehand (experiment.set_prior_map): how far the error
+    comes from building the map rather than from locating the crawler in it. Rows: no prior, then PRIOR_MAPS."""
+    progress = progress or (lambda m: print(m, file=sys.stderr, flush=True))
+    rows = []
+    for prior in (None,) + PRIOR_MAPS:
+        per_seed = [run_experiment(particles=particles, seed=s, prior_map=prior).metrics for s in range(seeds)]
+        row = {"prior_map": prior or "none (the real run)", "particles": particles, "seeds": seeds}
+        for c in ("final_error_m", "max_error_m", "mean_error_m"):
+            row[c] = float(np.median([m[c] for m in per_seed]))
+        rows.append(row)
+        progress(f"accuracy: prior map {row['prior_map']}: max {row['max_error_m'] * 100:.1f} cm")
+    return rows
+
+
+def prior_table(rows) -> str:
+    lines = ["| map given beforehand | final error (cm) | max error (cm) | mean error (cm) |", "|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['prior_map']} | {r['final_error_m'] * 100:.1f} | {r['max_error_m'] * 100:.1f} | "
+                     f"{r['mean_error_m'] * 100:.1f} |")
+    return "\n".join(lines)
+
+
 def table(rows) -> str:
     head = ("| particles | likelihood | start heading | final error (cm) | max error (cm) | mean error (cm) | "
             "max error of the final path (cm) | map cells right | walls found |")
@@ -65,6 +89,8 @@ def main(argv=None) -> int:
     ap.add_argument("--particles", default="1,1000", help="particle counts (default 1,1000)")
     ap.add_argument("--heading-deg", type=float, default=10.0, help="unknown start heading, +- degrees")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    ap.add_argument("--prior-maps", action="store_true",
+                    help="instead: 1,000 particles given the scene's map beforehand (truth, walls, free) against none")
     a = ap.parse_args(argv)
     try:
         counts = tuple(int(v) for v in a.particles.split(","))
@@ -72,8 +98,12 @@ def main(argv=None) -> int:
         ap.error(f"--particles: expected counts like 1,1000, got {a.particles!r}")
     if a.seeds < 1 or min(counts) < 1:
         ap.error("--seeds and particle counts must be >= 1")
-    rows = run(a.seeds, counts, a.heading_deg)
-    print(table(rows))
+    if a.prior_maps:
+        rows = run_prior_maps(a.seeds)
+        print(prior_table(rows))
+    else:
+        rows = run(a.seeds, counts, a.heading_deg)
+        print(table(rows))
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .fastslam import FastSLAM
-from .grid import FREE, OCCUPIED, UNKNOWN, GridSpec
+from .grid import FREE, OCCUPIED, UNKNOWN, GridSpec, to_tiles
 
 MAP_MARGIN = 0.3  # metres of map around the scene's walls: sonar hits on the outer walls stay inside the grid
 SCAN_SAMPLES = 10  # readings per sonar in a scan (the SDK's scan() default, the report's 10)
@@ -79,6 +79,25 @@ def map_quality(ml: np.ndarray, truth: np.ndarray) -> dict:
     }
 
 
+PRIOR_MAPS = ("truth", "walls", "free")
+PRIOR_Q = 60  # log-odds steps of a prior map's cells: p = 0.95 occupied, 0.05 free
+
+
+def set_prior_map(slam: FastSLAM, scene, kind: str) -> None:
+    """Give every particle the scene as its map (run_experiment's prior_map)."""
+    if kind not in PRIOR_MAPS:
+        raise ValueError(f"prior_map must be one of {PRIOR_MAPS}, got {kind!r}")
+    truth = rasterise(scene, slam.grid)
+    q = np.zeros(truth.shape, dtype=np.int8)
+    if kind in ("truth", "walls"):
+        q[truth == 1] = PRIOR_Q
+    if kind == "truth":
+        q[truth == 0] = -PRIOR_Q
+    if kind == "free":
+        q[_dilate(truth) == 0] = -PRIOR_Q
+    slam.maps[:] = to_tiles(q) if slam.backend == "numba" else q
+
+
 def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), walls=None, seed=None,
                 likelihood: str = "sonar", unknown_heading: float | None = None, resolution: float = 0.02,
                 samples: int = SCAN_SAMPLES, average_noise: bool = True, model=None, best_by: str = "lineage",
@@ -106,11 +125,14 @@ def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), wall
 def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0, likelihood: str = "sonar",
                    unknown_heading: float | None = None, calibration=None, resolution: float = 0.02,
                    samples: int = 10, model=None, on_step=None, average_noise: bool = True,
-                   best_by: str = "lineage") -> ExperimentResult:
+                   best_by: str = "lineage", prior_map: str | None = None) -> ExperimentResult:
     """Walk `route` (profile names; default scenes/table.route.json) in `scene` (default scenes/table.json).
 
     unknown_heading: the true start heading is off by an offset drawn uniformly in +-unknown_heading (from the
     seed), and the filter's prior on it has the same width. on_step(k, sim, slam) is called after every step.
+    prior_map: a diagnostic that separates localisation from mapping: every particle starts with the scene
+    rasterised into its map ("truth": walls occupied and the rest free; "walls": only the walls; "free": only the
+    free cells away from the walls), at PRIOR_Q log-odds steps; None: the empty map of a real first run.
     """
     from .. import sim as simmod
     from ..models import default_calibration
@@ -129,6 +151,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
                        unknown_heading=unknown_heading, resolution=resolution, samples=samples,
                        average_noise=average_noise, model=model, best_by=best_by)
     grid = slam.grid
+    if prior_map is not None:
+        set_prior_map(slam, scene, prior_map)
     t0 = time.perf_counter()
     slam.update(crawler.scan(samples))
     true_poses = [crawler.true_pose]
@@ -164,6 +188,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         "seed": seed,
         "likelihood": likelihood,
         "unknown_heading_rad": float(unknown_heading or 0.0),
+        "prior_map": prior_map,
         "final_heading_error_rad": float(heading_err[-1]),
         "mean_pose_final_error_m": float(mean_err[-1]),
         "mean_pose_max_error_m": float(mean_err.max()),
