@@ -2,9 +2,9 @@
 
 poses: (N, 3) float64 [x, y, theta]; maps: (N, L) int8 log-odds in 8 x 8 tiles (grid.py: a cone's cells then share
 a few cache lines, where row-major rows would cost one cache miss per row), then one flag byte per tile (1: the
-tile may hold an occupied cell; 0: it holds none, so a no-echo cone or a free run skips it unread); height, width:
-the grid's cells; tw:
-tiles per tile row; beams: (B, 8) (beams.py); ranges: (B,) with NaN for no echo; params: the SensorModel vector.
+tile may hold an occupied cell; 0: it holds none, so a no-echo cone or a free run skips it unread), then padding to
+a whole cache line; each row starts on one (grid.zeros_maps), so a tile is one line. height, width: the grid's
+cells; tw: tiles per tile row; beams: (B, 8) (beams.py); ranges: (B,) with NaN for no echo; params: the SensorModel vector.
 """
 from __future__ import annotations
 
