@@ -179,3 +179,42 @@ def test_sim_crawler_raw_commands_and_queue():
     c.servo(0, 1500)  # the big foot moves back 20 %, so the body goes forward 20 % of a stroke
     assert c.true_pose == pytest.approx(models.compose(before, [20 * c.calibration.gait.big_stroke, 0, 0]))
     assert c.status().servo_us[0] == 1500 and c.imu().accel[2] == pytest.approx(9.8, abs=0.2)
+
+
+def test_move_with_contact_stops_the_disc_at_a_wall():
+    segs = scene([(1.0, -1.0), (1.0, 1.0)]).segments
+    r = sim.BODY_RADIUS
+    free, hit = sim.move_with_contact(segs, (0.0, 0.0, 0.0), (0.5, 0.0, 0.1))
+    assert not hit and np.allclose(free, models.compose(np.zeros(3), (0.5, 0.0, 0.1)))
+    stopped, hit = sim.move_with_contact(segs, (0.8, 0.0, 0.0), (0.5, 0.0, 0.3))  # would end 0.3 m past the wall
+    assert hit and 1.0 - r - sim.CONTACT_STEP <= stopped[0] <= 1.0 - r and stopped[2] == pytest.approx(0.3)
+    along, hit = sim.move_with_contact(segs, (1.0 - r, 0.0, math.pi / 2), (0.2, 0.0, 0.0))  # sliding past
+    assert not hit and along[1] == pytest.approx(0.2)
+    inside = (1.0 - r / 2, 0.0, 0.0)  # closer than the radius already: away is allowed, closer is not
+    away, hit = sim.move_with_contact(segs, inside, (-0.1, 0.0, 0.0))
+    assert not hit and away[0] == pytest.approx(inside[0] - 0.1)
+    closer, hit = sim.move_with_contact(segs, inside, (0.02, 0.0, 0.0))
+    assert hit and closer[0] == pytest.approx(inside[0])
+    assert sim.move_with_contact(np.zeros((0, 2, 2)), inside, (3.0, 0.0, 0.0))[1] is False
+    np.testing.assert_allclose(sim.clearance(segs, [[0.0, 0.0], [1.0, 2.0], [1.5, 0.3]]), [1.0, 1.0, 0.5])
+
+
+def test_sim_crawler_walking_into_a_wall_stops_there_and_can_turn_and_back_off(tmp_path):
+    box = scene([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)])
+    box.start = (0.5, 0.5, 0.0)
+    log_path = tmp_path / "run.jsonl"
+    with runlog.RunLog(log_path) as log:
+        c = sim.SimCrawler(box, seed=3, log=log)
+        for _ in range(30):  # 0.9 m ahead with 0.43 m of room
+            c.forward()
+        x_stop = c.true_pose[0]
+        assert c.contacts > 5 and 1.0 - sim.BODY_RADIUS - sim.CONTACT_STEP <= x_stop <= 1.0 - sim.BODY_RADIUS
+        assert sim.clearance(box.segments, c.true_path[:, :2]).min() >= sim.BODY_RADIUS - 1e-9
+        assert c.scan()[0].value == pytest.approx(1.0 - x_stop - 0.07, abs=0.02)  # the front sonar sees the wall
+        th = c.true_pose[2]
+        c.turn_left()
+        assert abs(models.wrap(c.true_pose[2] - th)) > 0.1
+        c.backward()
+        assert c.true_pose[0] < x_stop
+    notes = runlog.read_runlog(log_path, types=("note",))
+    assert any("wall stopped" in r["text"] for r in notes)

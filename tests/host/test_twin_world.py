@@ -98,3 +98,16 @@ def test_turning_shows_on_the_gyro(scene):
     span = frames[-1][0] - frames[0][0]
     assert world.yaw_rate == pytest.approx(models.gait_displacement(frames)[2] / span, rel=0.05)
     assert world.yaw_rate != 0.0
+
+
+def test_a_wall_stops_the_twin_body_as_it_stops_the_simulated_crawler():
+    wall = sim.scene_from_dict({"walls": [[[0.2, -1.0], [0.2, 1.0]]], "start": [0.0, 0.0, 0.0]})
+    world = World(wall, rig=None, motion_noise=(0.0, 0.0))
+    t0 = 0.0
+    for _ in range(12):  # about 0.36 m of forward steps towards a wall 0.2 m ahead
+        frames = gait.commanded_trace((-60, 0, 0, 0, 100, 1), t0=t0)
+        world.consume(pulses_of(frames))
+        t0 = frames[-1][0] + 0.1
+    x = world.true_pose[0]
+    assert world.contacts > 0 and 0.2 - sim.BODY_RADIUS - sim.CONTACT_STEP <= x <= 0.2 - sim.BODY_RADIUS
+    assert sim.clearance(wall.segments, np.array(world.route)[:, :2]).min() >= sim.BODY_RADIUS - 1e-9

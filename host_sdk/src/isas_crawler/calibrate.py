@@ -154,13 +154,23 @@ def collect_gait(crawler, name, repeats=20, measure=None) -> np.ndarray:
     return np.array(steps)
 
 
+SIM_ROOM = 0.15  # metres of room beyond the body's radius that the next simulated step must have
+
+
 def sim_step_meter(sim):
-    """measure() for a SimCrawler: the true body-frame step since the last call."""
-    last = [sim.true_pose]
+    """measure() for a SimCrawler: the true body-frame step since the last call. When the crawler comes within
+    SIM_ROOM of a wall (walls stop it), it is put back where the calibration began, as an operator carries the
+    real one back to the middle of the table, so no measured step is cut short by a wall."""
+    from .sim import clearance
+
+    home = sim.true_pose
+    last = [home]
 
     def measure():
         now = sim.true_pose
         step = body_step(last[0], now)
+        if clearance(sim.scene.segments, now[:2]) < sim.body_radius + SIM_ROOM:
+            sim.true_pose = now = home
         last[0] = now
         return step
     return measure

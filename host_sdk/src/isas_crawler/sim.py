@@ -187,6 +187,44 @@ def true_ranges(scene: Scene, pose, beams) -> list[float | None]:
     return [cast_cone(scene, pose, b, segs) for b in beams]
 
 
+BODY_RADIUS = 0.07  # metres: the body as a disc; the front and back sonars (x = +-0.07 m) sit on its edge
+CONTACT_STEP = 0.002  # metres: a step's translation is checked this finely (far below BODY_RADIUS: no tunnelling)
+
+
+def clearance(segments: np.ndarray, points) -> np.ndarray:
+    """Distance from each point (..., 2) to the nearest wall segment (inf without walls)."""
+    p = np.asarray(points, dtype=float)[..., None, :]
+    if len(segments) == 0:
+        return np.full(p.shape[:-2], np.inf)
+    a, d = segments[:, 0], segments[:, 1] - segments[:, 0]
+    dd = np.einsum("ij,ij->i", d, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip(np.where(dd > 0, np.einsum("...ij,ij->...i", p - a, d) / dd, 0.0), 0.0, 1.0)
+    q = a + t[..., None] * d
+    return np.hypot(*np.moveaxis(p - q, -1, 0)).min(axis=-1)
+
+
+def move_with_contact(segments: np.ndarray, pose, delta, radius: float = BODY_RADIUS):
+    """compose(pose, delta), but the body (a disc of `radius`) stops where it touches a wall.
+
+    The translation is walked in CONTACT_STEP pieces and ends at the last piece that keeps the body clear, or, for
+    a body already closer than `radius` (a start or a scene edited around it), that does not bring it closer
+    still; the rotation happens in full (a disc turns freely). Returns (new pose, True if a wall stopped it)."""
+    pose = np.asarray(pose, dtype=float)
+    target = compose(pose, delta)
+    if len(segments) == 0:
+        return target, False
+    p0, p1 = pose[:2], target[:2]
+    n = max(1, int(math.ceil(float(np.hypot(*(p1 - p0))) / CONTACT_STEP)))
+    path = p0 + np.linspace(0.0, 1.0, n + 1)[:, None] * (p1 - p0)
+    gap = clearance(segments, path)
+    blocked = (gap[1:] < radius) & (gap[1:] < gap[:-1])
+    if not blocked.any():
+        return target, False
+    k = int(np.argmax(blocked))  # path[k] is the last clear point
+    return np.array([path[k, 0], path[k, 1], target[2]]), True
+
+
 # ---- the simulated crawler ---------------------------------------------------------------------------------
 
 class SimCrawler(BaseCrawler):
@@ -195,11 +233,16 @@ class SimCrawler(BaseCrawler):
     MOVE: each movement's commanded servo trace goes through the gait kinematics (models.gait_displacement);
     the step gets Gaussian noise with the covariance of the profile with that MOVE (the nearest profile for other
     MOVEs). US: the cone is cast from the true pose, each reading gets the sonar noise model and is rounded to mm
-    as the firmware reports it. The seed makes a run reproducible. Walls do not stop the crawler.
+    as the firmware reports it. The seed makes a run reproducible. The body is a disc of `body_radius`: a wall
+    stops its translation at contact (move_with_contact), the rotation still happens; `contacts` counts the
+    movements a wall stopped.
     """
 
-    def __init__(self, scene: Scene, seed=None, calibration: Calibration | None = None, **kw):
+    def __init__(self, scene: Scene, seed=None, calibration: Calibration | None = None,
+                 body_radius: float = BODY_RADIUS, **kw):
         super().__init__(calibration=calibration, **kw)
+        self.body_radius = float(body_radius)
+        self.contacts = 0
         self.scene = scene
         self.seed = seed
         self.rng = np.random.default_rng(seed)
@@ -303,7 +346,10 @@ class SimCrawler(BaseCrawler):
         delta = np.array(gait_displacement(trace, self.calibration))
         if noise_sqrt is not None:
             delta = delta + noise_sqrt @ self.rng.standard_normal(3)
-        self._pose = compose(self._pose, delta)
+        self._pose, hit = move_with_contact(self._segments, self._pose, delta, self.body_radius)
+        if hit:
+            self.contacts += 1
+            self._log("note", text=f"a wall stopped the body at {self._pose[:2].round(4).tolist()}")
         self._path.append(self._pose.copy())
         self._us = list(trace[-1][1])
         return (trace[-1][0] - trace[0][0]) * 1000.0

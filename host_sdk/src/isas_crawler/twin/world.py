@@ -5,6 +5,8 @@ Motion comes from what the pins did (architecture.md): the servo pulses the rig 
 true pose, plus seeded random-walk noise. Whenever the pose changes, the four ranges for it (the SDK's cone
 casting, sim.cast_cone) go to the rig. Pulses flagged unpowered (fault servo_unpowered) move no leg.
 The IMU sees what a level body would: gravity on +z, the yaw rate of the last body step on the gyro's z axis.
+The body is a disc (sim.BODY_RADIUS): a wall stops its translation at contact, as in SimCrawler (one rule, in
+sim.move_with_contact); `contacts` counts the body steps a wall stopped.
 """
 
 import logging
@@ -70,10 +72,14 @@ class FrameBuilder:
 class World:
     """Scene + true pose; `step()` consumes new servo pulses, `start()` does so every POLL_S in a thread."""
 
-    def __init__(self, scene, rig, seed=0, calibration=None, motion_noise=DEFAULT_MOTION_NOISE, poll_s=POLL_S):
+    def __init__(self, scene, rig, seed=0, calibration=None, motion_noise=DEFAULT_MOTION_NOISE, poll_s=POLL_S,
+                 body_radius=None):
         from .. import sim       # NOTE: late, so the bridge daemon's process never loads the SDK's sim
         self._sim = sim
         self.scene = scene
+        self._segments = scene.segments
+        self.body_radius = sim.BODY_RADIUS if body_radius is None else float(body_radius)
+        self.contacts = 0
         self.rig = rig
         self.calibration = calibration or models.default_calibration()
         self.rng = np.random.default_rng(seed)
@@ -138,7 +144,8 @@ class World:
         noisy = np.array([dx, dy, dth]) + self.rng.standard_normal(3) * np.array(
             [math.sqrt(k_trans * dist), math.sqrt(k_trans * dist), math.sqrt(k_rot * abs(dth))])
         with self._lock:
-            self._pose = models.compose(self._pose, noisy)
+            self._pose, hit = self._sim.move_with_contact(self._segments, self._pose, noisy, self.body_radius)
+            self.contacts += hit
             self.route.append(self.true_pose)
         return (dx, dy, dth)
 
