@@ -15,7 +15,7 @@ import sys
 from . import __version__
 from .errors import ArgumentError, CrawlerError
 
-PLUGINS = ("slam", "twin", "app", "deploy")
+PLUGINS = ("slam", "twin", "app", "deploy", "track")
 PASSWORD_ENV = "ISAS_REST_PASSWORD"
 TARGET_HELP = ("http://HOST[:PORT] (REST), serial:///dev/ttyACM0 or a device path, 'twin' (URL from $ISAS_TWIN_URL), "
                "or 'sim' / sim://SCENE.json (the simulated crawler)")

@@ -1,0 +1,152 @@
+"""`crawler track calibrate`, `crawler track run` and `crawler eval` (ceiling-camera ground truth; docs/track.md).
+
+Exit codes as the crawler command's: 0 success, 2 bad usage or input (one line on stderr).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_CAMERA = "camera.json"
+
+
+def _fail(msg) -> int:
+    print(f"crawler: {msg}", file=sys.stderr)
+    return 2
+
+
+def cmd_calibrate(args) -> int:
+    from .camera import Board, CalibrationError, calibrate_intrinsics, image_files, save_camera, table_plane
+    try:
+        board = Board.parse(args.board, args.square)
+        table_board = Board.parse(args.table_board or args.board, args.table_square or args.square)
+        files = image_files(args.images)
+        if not files:
+            return _fail(f"track calibrate: no images at {args.images}")
+        model, used = calibrate_intrinsics(files, board, min_views=args.min_views)
+        model = table_plane(model, args.table, table_board, args.led_height)
+        path = save_camera(model, args.out)
+    except (CalibrationError, OSError) as e:
+        return _fail(f"track calibrate: {e}")
+    missed = [n for n, ok in used if not ok]
+    K, d = model.matrix, model.dist
+    print(f"intrinsics from {model.views} of {len(used)} images"
+          + (f" (board not found in: {', '.join(Path(n).name for n in missed)})" if missed else ""))
+    print(f"  fx {K[0, 0]:.2f} px, fy {K[1, 1]:.2f} px, cx {K[0, 2]:.2f} px, cy {K[1, 2]:.2f} px; "
+          f"distortion k1 {d[0]:+.5f} k2 {d[1]:+.5f} p1 {d[2]:+.5f} p2 {d[3]:+.5f} k3 {d[4]:+.5f}")
+    print(f"  reprojection RMS {model.rms_px:.3f} px")
+    print(f"table plane: camera {model.camera_height:.4f} m above the table, board reprojection RMS "
+          f"{model.table_rms_px:.3f} px; LED plane {model.led_height:.3f} m above it")
+    print(f"camera model written to {path}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .camera import CalibrationError, load_camera
+    from .detect import DetectorSettings
+    from .tracker import TrackError, frames_from, read_timestamps, track, write_track_csv
+    try:
+        camera = load_camera(args.camera)
+        if args.led_height is not None:
+            if not (math.isfinite(args.led_height) and args.led_height >= 0):
+                return _fail(f"track run: --led-height must be a non-negative number, got {args.led_height}")
+            camera.led_height = args.led_height
+        stamps = read_timestamps(args.timestamps) if args.timestamps else None
+        _count, frames = frames_from(args.source, fps=args.fps, timestamps=stamps)
+        settings = DetectorSettings(threshold=args.threshold, grey_tolerance=args.grey_tolerance,
+                                    min_pixels=args.min_pixels)
+        tr = track(camera, frames, settings)
+        poses = tr.relative_poses()
+        path = write_track_csv(args.out, tr.t, poses)
+    except (CalibrationError, TrackError, OSError) as e:
+        return _fail(f"track run: {e}")
+    n = len(tr.t)
+    print(f"{n} frames, {tr.gaps} without the blue LED (gaps), {tr.red_missing} more without the red LED "
+          f"(no heading); {tr.t[-1] - tr.t[0]:.2f} s")
+    seen = poses[np.isfinite(poses[:, 0])]
+    if len(seen):
+        x, y, th = seen[-1]
+        print(f"last pose relative to the start: x {x * 100:+.1f} cm, y {y * 100:+.1f} cm"
+              + (f", θ {math.degrees(th):+.1f}°" if math.isfinite(th) else ""))
+    print(f"track written to {path}")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from .evaluate import EvalError, estimated_poses, evaluate, format_table, read_truth_csv, save_plot
+    try:
+        if args.offset is not None and not math.isfinite(args.offset):
+            return _fail("eval: --offset must be a finite number of seconds")
+        truth_t, truth = read_truth_csv(args.truth)
+        est_t, est = estimated_poses(args.log)
+        ev = evaluate(truth_t, truth, est_t, est, offset=args.offset)
+        summary = ev.summary()
+        plot = save_plot(ev, args.plot, title=Path(args.log).stem)
+    except (EvalError, OSError) as e:
+        return _fail(f"eval: {e}")
+    summary["plot"] = str(plot)
+    if args.json:
+        print(json.dumps(summary, allow_nan=False))
+    else:
+        print(format_table(summary))
+        print(f"plot written to {plot}")
+    return 0
+
+
+def register(sub) -> None:
+    tr = sub.add_parser("track", help="ceiling-camera ground truth: calibrate the camera, track the LEDs",
+                        description="The 2017 ground truth: a ceiling camera calibrated with a checkerboard tracks "
+                                    "the crawler's blue LED (and its red one for the heading). See docs/track.md.")
+    tsub = tr.add_subparsers(dest="what", metavar="calibrate|run", required=True)
+
+    p = tsub.add_parser("calibrate", help="intrinsics from checkerboard views, the table plane from one on the table",
+                        description="Intrinsics (camera matrix, distortion k1 k2 p1 p2 k3) from several views of a "
+                                    "checkerboard, the table plane from one image of it lying on the table; the "
+                                    "LED plane is that plane raised by --led-height. Writes the camera model JSON.")
+    p.add_argument("--images", required=True, metavar="DIR|GLOB", help="checkerboard views (a directory or a glob)")
+    p.add_argument("--table", required=True, metavar="IMAGE", help="the checkerboard lying on the table")
+    p.add_argument("--board", default="9x6", metavar="COLSxROWS", help="inner corners (default 9x6)")
+    p.add_argument("--square", type=float, default=0.025, metavar="M", help="square side in metres (default 0.025)")
+    p.add_argument("--table-board", metavar="COLSxROWS", help="inner corners of the table board (default --board)")
+    p.add_argument("--table-square", type=float, metavar="M", help="its square side (default --square)")
+    p.add_argument("--led-height", type=float, default=0.095, metavar="M",
+                   help="LEDs above the table in metres (default 0.095)")
+    p.add_argument("--min-views", type=int, default=4, metavar="N", help="views needed (default 4)")
+    p.add_argument("--out", default=DEFAULT_CAMERA, metavar="FILE", help=f"camera model (default {DEFAULT_CAMERA})")
+    p.set_defaults(func=cmd_calibrate)
+
+    p = tsub.add_parser("run", help="track the LEDs in frames → CSV t,x,y,theta relative to the start",
+                        description="Finds the blue and red LED in every frame (a directory of images, sorted by "
+                                    "name, or a video file), maps them onto the LED plane and writes the poses "
+                                    "relative to the first frame's (x ahead, y left, θ counter-clockwise; gaps "
+                                    "are nan).")
+    p.add_argument("source", metavar="FRAMES", help="directory of images or a video file")
+    p.add_argument("--camera", default=DEFAULT_CAMERA, metavar="FILE",
+                   help=f"camera model from track calibrate (default {DEFAULT_CAMERA})")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--fps", type=float, metavar="F", help="frame rate (t = frame / F)")
+    g.add_argument("--timestamps", metavar="FILE", help="one time in seconds per frame (e.g. epoch seconds)")
+    p.add_argument("--led-height", type=float, metavar="M", help="override the camera model's LED height")
+    p.add_argument("--threshold", type=float, default=40.0, metavar="S",
+                   help="colour score an LED pixel needs (0-255, default 40)")
+    p.add_argument("--grey-tolerance", type=float, default=25.0, metavar="S",
+                   help="pixels with max-min channel at or below this are white/grey (default 25)")
+    p.add_argument("--min-pixels", type=int, default=3, metavar="N", help="smallest LED blob (default 3)")
+    p.add_argument("--out", default="out/track/truth.csv", metavar="CSV", help="output (default out/track/truth.csv)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("eval", help="a run log's estimated poses against the camera truth: errors, plot",
+                       description="Matches the run log's estimated poses to the truth CSV by time (truth time = "
+                                   "log time + offset; default: the first estimate at the first truth sample), "
+                                   "aligns them at the first match, prints final/max/mean position and heading "
+                                   "errors and writes a plot of both paths and the error over time.")
+    p.add_argument("--truth", required=True, metavar="CSV", help="from crawler track run (t,x,y,theta)")
+    p.add_argument("--log", required=True, metavar="RUN", help="run log (JSON Lines) with estimated poses")
+    p.add_argument("--offset", type=float, metavar="S", help="seconds added to the log's times to get the truth's")
+    p.add_argument("--plot", default="out/eval/eval.png", metavar="PNG", help="plot (default out/eval/eval.png)")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.set_defaults(func=cmd_eval)
