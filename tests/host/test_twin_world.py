@@ -111,3 +111,16 @@ def test_a_wall_stops_the_twin_body_as_it_stops_the_simulated_crawler():
     x = world.true_pose[0]
     assert world.contacts > 0 and 0.2 - sim.BODY_RADIUS - sim.CONTACT_STEP <= x <= 0.2 - sim.BODY_RADIUS
     assert sim.clearance(wall.segments, np.array(world.route)[:, :2]).min() >= sim.BODY_RADIUS - 1e-9
+
+
+def test_a_seed_gives_the_same_path_however_the_polls_batch_the_frames(scene):
+    walk = gait.commanded_trace((-60, 0, 0, 0, 100, 2))
+    frames = walk + gait.commanded_trace((0, 60, -60, 0, 100, 1), t0=walk[-1][0] + 0.5)
+    pulses = pulses_of(frames)
+    ends = []
+    for cuts in ((), (7, 40, 41, 90), tuple(range(5, len(pulses), 13))):  # one poll, a few, many
+        world = World(scene, rig=None, seed=11)
+        for a, b in zip((0,) + cuts, cuts + (len(pulses),)):
+            world.consume(pulses[a:b])
+        ends.append(world.true_pose)
+    assert ends[0] == ends[1] == ends[2] and ends[0] != tuple(scene.start)

@@ -340,11 +340,21 @@ def gait_displacement(servo_trace, calibration: Calibration | None = None) -> tu
     and back feet are planted, and their tips moving by Δyf, Δyb (metres, +y left) move the body by
     ty = −(Δyf+Δyb)/2 and turn it by dθ = −(Δyf−Δyb)/(Lf+Lb). Feet in the air move nothing.
     """
+    pose = np.zeros(3)
+    for step in gait_increments(servo_trace, calibration):
+        pose = compose(pose, step)
+    return (float(pose[0]), float(pose[1]), float(pose[2]))
+
+
+def gait_increments(servo_trace, calibration: Calibration | None = None) -> np.ndarray:
+    """(K, 3) body steps (dx, dy, dθ) between consecutive frames, each in the body frame at its start; frames that
+    move nothing are left out. Composed in order they are gait_displacement; the twin applies them one by one,
+    so its true path does not depend on how the frames were batched."""
     cal = calibration or default_calibration()
     g = cal.gait
     arr = trace_array(servo_trace)
     if len(arr) < 2:
-        return (0.0, 0.0, 0.0)
+        return np.zeros((0, 3))
     p = servo_pct(arr[:, 1:], cal.servos)
     d = np.diff(p, axis=0)
     height = 0.5 * (p[1:, SERVO_HEIGHT] + p[:-1, SERVO_HEIGHT])
@@ -355,7 +365,4 @@ def gait_displacement(servo_trace, calibration: Calibration | None = None) -> tu
     inc[:, 0] = np.where(on_big, -d[:, SERVO_BIG] * g.big_stroke, 0.0)
     inc[:, 1] = np.where(on_big, 0.0, -(dyf + dyb) / 2)
     inc[:, 2] = np.where(on_big, 0.0, -(dyf - dyb) / (g.front_x + g.back_x))
-    pose = np.zeros(3)
-    for step in inc[np.any(inc != 0.0, axis=1)]:
-        pose = compose(pose, step)
-    return (float(pose[0]), float(pose[1]), float(pose[2]))
+    return inc[np.any(inc != 0.0, axis=1)]

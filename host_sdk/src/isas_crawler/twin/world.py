@@ -1,9 +1,9 @@
 """World coupling: a scene and the crawler's true pose, tied to the rig.
 
 Motion comes from what the pins did (architecture.md): the servo pulses the rig decoded are turned into frames
-(t, [us0..us3]) and fed to the SDK's gait kinematics (models.gait_displacement); the resulting body step moves the
-true pose, plus seeded random-walk noise. Whenever the pose changes, the four ranges for it (the SDK's cone
-casting, sim.cast_cone) go to the rig. Pulses flagged unpowered (fault servo_unpowered) move no leg.
+(t, [us0..us3]) and fed to the SDK's gait kinematics (models.gait_increments); each frame's body step moves the
+true pose, plus seeded random-walk noise drawn per frame, so a seed gives the same path however the polls fell.
+Whenever the pose changes, the four ranges for it (the SDK's cone casting, sim.cast_cone) go to the rig. Pulses flagged unpowered (fault servo_unpowered) move no leg.
 The IMU sees what a level body would: gravity on +z, the yaw rate of the last body step on the gyro's z axis.
 The body is a disc (sim.BODY_RADIUS): a wall stops its translation at contact, as in SimCrawler (one rule, in
 sim.move_with_contact); `contacts` counts the body steps a wall stopped.
@@ -134,18 +134,23 @@ class World:
         self._last_frame = frames[-1]
         if len(frames) < 2:
             return (0.0, 0.0, 0.0)
-        dx, dy, dth = models.gait_displacement(frames, self.calibration)
+        steps = models.gait_increments(frames, self.calibration)
+        total = np.zeros(3)
+        for step in steps:
+            total = models.compose(total, step)
+        dx, dy, dth = (float(v) for v in total)
         span_s = frames[-1][0] - frames[0][0]
         self.yaw_rate = dth / span_s if span_s > 0 else 0.0
-        if dx == 0.0 and dy == 0.0 and dth == 0.0:
+        if len(steps) == 0:
             return (0.0, 0.0, 0.0)
         k_trans, k_rot = self.motion_noise
-        dist = math.hypot(dx, dy)
-        noisy = np.array([dx, dy, dth]) + self.rng.standard_normal(3) * np.array(
-            [math.sqrt(k_trans * dist), math.sqrt(k_trans * dist), math.sqrt(k_rot * abs(dth))])
         with self._lock:
-            self._pose, hit = self._sim.move_with_contact(self._segments, self._pose, noisy, self.body_radius)
-            self.contacts += hit
+            for step in steps:  # frame by frame: the same draws however the polls batched the frames
+                dist = math.hypot(step[0], step[1])
+                noisy = step + self.rng.standard_normal(3) * np.array(
+                    [math.sqrt(k_trans * dist), math.sqrt(k_trans * dist), math.sqrt(k_rot * abs(step[2]))])
+                self._pose, hit = self._sim.move_with_contact(self._segments, self._pose, noisy, self.body_radius)
+                self.contacts += hit
             self.route.append(self.true_pose)
         return (dx, dy, dth)
 
