@@ -1,5 +1,6 @@
 """MOVE and STOP as the pins show them: the servo pulses the rig decoded, and the true pose they produce."""
 
+import math
 import threading
 import time
 
@@ -106,3 +107,41 @@ def test_unpowered_servos_pulse_but_the_crawler_stays(clean):
     assert len({p.width_us for p in pulses if p.servo == 1}) > 10    # the firmware did drive the pins
     twin.world.wait_idle()
     assert twin.world.true_pose == before
+
+
+def test_a_scan_right_after_a_move_sees_the_pose_the_move_ended_at(clean):
+    """The REST front brings the world up to date before each command reaches the sketch: no poll behind."""
+    twin = clean
+    crawler = Crawler.connect(twin.url, password=twin.password, timeout=10)
+    try:
+        crawler.move(-60, 0, 0, 0, 100, 1)
+        code, body, _ = get(twin, "status")
+        assert code == 200, body
+        at_next_command = twin.world.true_pose
+        assert np.allclose(at_next_command, twin.world.wait_idle(), atol=1e-12)
+    finally:
+        crawler.close()
+
+
+def test_one_seed_one_walk_twin_after_twin(fresh_twin):
+    """Two twins with the same seed, motion noise and sonar noise: the same noise draws, so the same true path and
+    scans up to the firmware's timing (a command lands at another phase of the 20 ms servo frame; under 1 mm).
+    Other draws would differ by about 1.4° per turn and 2 mm per step."""
+    runs = []
+    for _ in range(2):
+        twin = fresh_twin(seed=5, motion_noise=(1e-4, 2e-3), sonar_noise_mm=2.0)
+        crawler = Crawler.connect(twin.url, password=twin.password, timeout=10)
+        try:
+            scans = []
+            for name in ("forward", "forward", "turn_left"):
+                crawler.walk(name)
+                scans.append([r.value for r in crawler.scan(samples=3)])
+            runs.append((twin.world.true_pose, scans))
+            start = tuple(float(v) for v in twin.world.scene.start)
+        finally:
+            crawler.close()
+        twin.stop()
+    (pose_a, scans_a), (pose_b, scans_b) = runs
+    assert math.dist(pose_a[:2], pose_b[:2]) < 0.001 and abs(models.wrap(pose_a[2] - pose_b[2])) < 0.002
+    assert np.allclose(np.array(scans_a, dtype=float), np.array(scans_b, dtype=float), atol=0.003)
+    assert math.dist(pose_a[:2], start[:2]) > 0.03 and None not in scans_a[0]

@@ -185,11 +185,13 @@ class _Handler(BaseHTTPRequestHandler):
 class RestFront:
     """HTTP server on 127.0.0.1 in front of the bridge listener at 127.0.0.1:bridge_port.
 
-    bridge_port: a port number, or a callable giving the port the bridge listens on now.
+    bridge_port: a port number, or a callable giving the port the bridge listens on now. before_call: run before
+    each line goes to the sketch (the Twin brings its world up to date there); its errors are logged, not raised.
     """
 
-    def __init__(self, bridge_port, config=None, port=0, script_timeout=SCRIPT_TIMEOUT_S):
+    def __init__(self, bridge_port, config=None, port=0, script_timeout=SCRIPT_TIMEOUT_S, before_call=None):
         self._bridge_port = bridge_port
+        self.before_call = before_call
         self.config = config if config is not None else load_rest_config()
         self.script_timeout = script_timeout
         self._server = ThreadingHTTPServer(("127.0.0.1", port), _Handler)
@@ -255,6 +257,11 @@ class RestFront:
     def call_sketch(self, line):
         """(status, headers, body) for one line sent to the sketch, by LuCI's board_plain_socket rules."""
         self.calls += 1
+        if self.before_call is not None:
+            try:
+                self.before_call()
+            except Exception as exc:             # NOTE: the request still goes through; the world logs its own
+                log.warning("before_call failed: %r", exc)
         timeout = self.config.socket_timeout
         try:
             sock = socket.create_connection(("127.0.0.1", self.bridge_port), timeout=timeout)

@@ -130,7 +130,8 @@ class Twin:
         self.shell = LoginShell(self._fd, daemon_factory=lambda fd: BridgeDaemon(
             fd, port_map=port_map, bind_timeout=1.0, any_port_fallback=True))
         self.shell.start()
-        self.rest = RestFront(self._listening_port, self.rest_config, port=self.port).start()
+        self.rest = RestFront(self._listening_port, self.rest_config, port=self.port,
+                              before_call=self.world.step).start()
         self.wait_ready(self.start_timeout)
 
     def stop(self):

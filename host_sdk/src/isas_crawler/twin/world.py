@@ -96,6 +96,7 @@ class World:
         self.imu_held = False                  # True while values set by hold_imu() stand
         self.yaw_rate = 0.0                    # rad/s over the last body step
         self._lock = threading.RLock()
+        self._step_lock = threading.Lock()     # step() runs from the world's thread and from the REST front
         self._stop = threading.Event()
         self._thread = None
         self.errors = []
@@ -155,7 +156,13 @@ class World:
         return (dx, dy, dth)
 
     def step(self):
-        """Read the pulses since the last call from the rig, move by them, push the new ranges; the body step."""
+        """Read the pulses since the last call from the rig, move by them, push the new ranges; the body step.
+        Called every poll_s by the world's thread, and by the REST front before each command reaches the sketch
+        (Twin), so a scan after a MOVE sees the pose the MOVE ended at, not one a poll behind."""
+        with self._step_lock:
+            return self._step()
+
+    def _step(self):
         trace = self.rig.servo_trace(self._since_us)
         if trace.lost and self._since_us is not None:
             self.lost_pulses = True
