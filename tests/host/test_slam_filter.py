@@ -50,11 +50,12 @@ def run(slam, walk):
     return slam
 
 
-@pytest.mark.parametrize("likelihood", ["sonar", "heuristic"])
-def test_numba_filter_equals_reference_filter(likelihood):
+@pytest.mark.parametrize("likelihood, body_radius", [("sonar", None), ("heuristic", None), ("sonar", 0.07)])
+def test_numba_filter_equals_reference_filter(likelihood, body_radius):
     walk = scans(12)
-    a = run(make(12, likelihood=likelihood), walk)
-    b = run(make(12, likelihood=likelihood, backend="reference"), walk)
+    a = run(make(12, likelihood=likelihood, body_radius=body_radius), walk)
+    b = run(make(12, likelihood=likelihood, body_radius=body_radius, backend="reference"), walk)
+    assert a.n_stopped == b.n_stopped
     assert a.n_resamples == b.n_resamples and (likelihood == "heuristic" or a.n_resamples > 0)
     np.testing.assert_allclose(a.poses, b.poses, atol=1e-12)
     np.testing.assert_allclose(a.log_weights, b.log_weights, atol=1e-9)

@@ -330,3 +330,46 @@ def test_cone_cells_match_the_reference_for_many_geometries():
                                    prob, MODE_SONAR)
         assert np.array_equal(from_tiles(m_k, g.height, g.width), m_r), (trial, pose, cone, z)
         assert ll_k == pytest.approx(ll_r, rel=1e-12, abs=1e-12), (trial, pose, cone, z)
+
+
+def test_stop_at_walls_matches_reference_and_stops_a_body_at_its_own_map():
+    """The map-aware motion model: kernel (tile flags, a reach test first) against the reference (every piece
+    against the whole grid), on particles walking towards, along and away from walls of their own maps."""
+    rng = np.random.default_rng(41)
+    g = GridSpec.around(0.0, 0.0, 1.2, 0.02)
+    n = 200
+    maps = sparse_maps(rng, n, g.shape, share=0.002)
+    rows, cols = np.indices(g.shape)
+    x, y = g.cell_to_world(rows, cols)
+    maps[:, np.abs(x - 0.3) < 0.011] = 60  # a wall at x = 0.3 in every map
+    maps[: n // 2, np.abs(y + 0.2) < 0.011] = 25  # and one at y = -0.2 in half of them
+    before = np.column_stack([rng.uniform(-0.3, 0.35, n), rng.uniform(-0.35, 0.35, n), rng.uniform(-3, 3, n)])
+    step = rng.uniform(-0.05, 0.05, (n, 2))
+    after = before.copy()
+    after[:, :2] += step
+    after[:, 2] += 0.1
+    p_k, p_r = after.copy(), after.copy()
+    tiles = to_tiles(maps)
+    s_k = K.stop_at_walls(tiles, g.height, g.width, g.tiles[1], before, p_k, 0.07, 20, 0.002, g.x0, g.y0, g.res)
+    s_r = R.stop_at_walls(maps, before, p_r, 0.07, 20, 0.002, g.x0, g.y0, g.res)
+    assert np.array_equal(p_k, p_r) and s_k == s_r and 10 < s_k < n - 10
+    moved = np.any(p_k != after, axis=1)
+    assert moved.sum() == s_k and np.all(p_k[:, 2] == after[:, 2])  # only positions change, only of those stopped
+    one = np.array([[0.18, 0.1, 0.0]])
+    end = np.array([[0.26, 0.1, 0.0]])
+    K.stop_at_walls(tiles[:1], g.height, g.width, g.tiles[1], one, end, 0.07, 20, 0.002, g.x0, g.y0, g.res)
+    wall_x = g.cell_to_world(0, g.world_to_cell(0.3, 0.1)[1])[0]  # the centre of the wall's cells
+    assert wall_x - 0.07 - 0.002 <= end[0, 0] < wall_x - 0.07 and end[0, 1] == 0.1
+
+
+def test_filter_with_a_body_radius_keeps_particles_out_of_their_walls():
+    g = GridSpec.around(0.0, 0.0, 1.2, 0.02)
+    s = FastSLAM(50, default_calibration(), grid=g, seed=3, body_radius=0.07)
+    rows, cols = np.indices(g.shape)
+    x, _ = g.cell_to_world(rows, cols)
+    s.maps[:] = to_tiles(np.where(np.abs(x - 0.2) < 0.011, 60, 0).astype(np.int8))
+    for _ in range(8):  # 24 cm ahead, a wall 20 cm ahead
+        s.predict("forward")
+    assert s.n_stopped > 0 and s.poses[:, 0].max() < 0.2 - 0.07 + 0.011
+    with pytest.raises(ValueError, match="body_radius"):
+        FastSLAM(2, default_calibration(), body_radius=-1.0)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .fastslam import FastSLAM
+from ..sim import BODY_RADIUS
 from .grid import FREE, OCCUPIED, UNKNOWN, GridSpec, to_tiles
 
 MAP_MARGIN = 0.3  # metres of map around the scene's walls: sonar hits on the outer walls stay inside the grid
@@ -101,12 +102,14 @@ def set_prior_map(slam: FastSLAM, scene, kind: str) -> None:
 def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), walls=None, seed=None,
                 likelihood: str = "sonar", unknown_heading: float | None = None, resolution: float = 0.02,
                 samples: int = SCAN_SAMPLES, average_noise: bool = True, model=None, best_by: str = "lineage",
-                size: float = DEFAULT_MAP_M) -> FastSLAM:
+                size: float = DEFAULT_MAP_M, body_radius: float | None = BODY_RADIUS) -> FastSLAM:
     """The experiment's FastSLAM, also behind `crawler sim` and `crawler replay` (app.runs), so they run one filter.
 
     The map frame is the world frame of `start`; the grid covers the walls and the start plus MAP_MARGIN, or is
     `size` metres around the start when no walls are known. A scan value is the mean of `samples` readings, so
-    its noise is a single reading's over sqrt(samples) (average_noise=False keeps a single reading's)."""
+    its noise is a single reading's over sqrt(samples) (average_noise=False keeps a single reading's). body_radius:
+    the map-aware motion model (FastSLAM), on by default with the crawler's body (sim.BODY_RADIUS): walls stop the
+    real and the simulated crawler, so each particle's own walls stop it too; None turns it off."""
     from ..models import default_calibration
 
     cal = calibration or default_calibration()
@@ -119,7 +122,8 @@ def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), wall
         lo, hi = pts.min(0) - MAP_MARGIN, pts.max(0) + MAP_MARGIN
         grid = GridSpec.from_extent(lo[0], lo[1], hi[0], hi[1], resolution)
     return FastSLAM(particles, cal, noise=noise, grid=grid, size=size, resolution=resolution, start=tuple(start),
-                    seed=seed, likelihood=likelihood, unknown_heading=unknown_heading, model=model, best_by=best_by)
+                    seed=seed, likelihood=likelihood, unknown_heading=unknown_heading, model=model, best_by=best_by,
+                    body_radius=body_radius)
 
 
 def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0, likelihood: str = "sonar",
@@ -195,6 +199,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         "path_max_error_m": float(path_err.max()),
         "path_mean_error_m": float(path_err.mean()),
         "resamples": slam.n_resamples,
+        "stopped_at_walls": slam.n_stopped,
         "seconds": elapsed,
         "scene": scene.name,
         **map_quality(ml, truth),

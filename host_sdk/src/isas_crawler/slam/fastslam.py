@@ -12,6 +12,8 @@ from .grid import GridSpec, from_tiles, ml_map, q_to_probability, zeros_maps
 from .sensor_model import LIKELIHOODS, MODE_MAP_ONLY, SensorModel
 
 RESAMPLE_THRESHOLD = 0.5  # resample when the normalised ESS 1 / (N sum w^2) falls below this
+BLOCK_Q = 20  # map-aware motion: cells at or above this (p = 0.73, a wall seen a few times) stop a body
+CONTACT_STEP = 0.002  # metres: the pieces a step's translation is checked in (as sim.CONTACT_STEP)
 
 
 def motion_mean_cov(motion, profiles=None):
@@ -56,12 +58,16 @@ class FastSLAM:
     backend "numba" runs kernels.py, "reference" the slow reference.py (same results, for tests and benchmarks).
     best_by "lineage": the best particle has the highest total log-likelihood of its ancestry (GMapping's
     weightSum); "weight": the highest current weight.
+    body_radius: the map-aware motion model (Probabilistic Robotics, sec. 5.5): each particle's body, a disc of
+    this radius, stops where it would touch a cell of its own map with q >= block_q, as walls stop the real and
+    the simulated crawler (sim.move_with_contact); None: the plain motion model.
     """
 
     def __init__(self, n_particles: int, calibration=None, *, beams=None, noise=None, grid: GridSpec | None = None,
                  size: float = 4.0, resolution: float = 0.02, start: Sequence[float] = (0.0, 0.0, 0.0),
                  seed=None, likelihood: str = "sonar", unknown_heading: float | None = None,
-                 model: SensorModel | None = None, backend: str = "numba", best_by: str = "lineage"):
+                 model: SensorModel | None = None, backend: str = "numba", best_by: str = "lineage",
+                 body_radius: float | None = None, block_q: int = BLOCK_Q):
         if int(n_particles) < 1:
             raise ValueError(f"n_particles must be >= 1, got {n_particles}")
         if likelihood not in LIKELIHOODS:
@@ -109,6 +115,13 @@ class FastSLAM:
         self.neff = 1.0
         self.n_resamples = 0
         self.n_updates = 0
+        if body_radius is not None and not (math.isfinite(body_radius) and body_radius > 0):
+            raise ValueError(f"body_radius must be > 0 metres (or None), got {body_radius!r}")
+        if not 1 <= int(block_q) <= 127:
+            raise ValueError(f"block_q must lie in [1, 127], got {block_q!r}")
+        self.body_radius = None if body_radius is None else float(body_radius)
+        self.block_q = int(block_q)
+        self.n_stopped = 0  # particles the map-aware motion model stopped at a wall, over all steps
         self._factors = {}  # profile name -> (mean, Cholesky factor of its covariance)
         self._history = [self.poses.copy()]  # poses per step, after resampling
         self._parents = [np.arange(self.n)]  # slot of each particle's ancestor in the step before
@@ -124,7 +137,17 @@ class FastSLAM:
             if isinstance(motion, str):  # a profile name: its factor is the same every step
                 self._factors[motion] = (mean, chol)
         eps = self.rng.standard_normal((self.n, 3))
+        before = self.poses.copy() if self.body_radius else None
         self._k.propagate(self.poses, eps, mean, chol)
+        if self.body_radius:
+            g = self.grid
+            if self.backend == "numba":
+                stopped = self._k.stop_at_walls(self.maps, g.height, g.width, g.tiles[1], before, self.poses,
+                                                self.body_radius, self.block_q, CONTACT_STEP, g.x0, g.y0, g.res)
+            else:
+                stopped = self._k.stop_at_walls(self.maps, before, self.poses, self.body_radius, self.block_q,
+                                                CONTACT_STEP, g.x0, g.y0, g.res)
+            self.n_stopped += int(stopped)
 
     def update(self, ranges, beams=None, noise=None) -> float:
         """Weight with the scan, update the maps, resample when the ESS is low. Returns the normalised ESS.

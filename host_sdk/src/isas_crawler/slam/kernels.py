@@ -462,6 +462,61 @@ def scan_update(maps, height, width, tw, poses, beams, ranges, params, x0, y0, r
             loglik[p] = ll
 
 
+@njit(cache=True, inline="always")
+def body_clearance(cells, height, width, tw, cx, cy, radius, q_block, x0, y0, res):
+    """Distance from (cx, cy) to the nearest cell centre with q >= q_block within radius (radius when none);
+    only tiles whose flag is set are read."""
+    best2 = radius * radius
+    i0 = max(int(math.floor((cy - radius - y0) / res - 0.5)), 0)
+    i1 = min(int(math.ceil((cy + radius - y0) / res - 0.5)), height - 1)
+    j0 = max(int(math.floor((cx - radius - x0) / res - 0.5)), 0)
+    j1 = min(int(math.ceil((cx + radius - x0) / res - 0.5)), width - 1)
+    fb0 = flag_base(height, tw)
+    for i in range(i0, i1 + 1):
+        dy = y0 + (i + 0.5) * res - cy
+        row = tile_row(i, tw)
+        for j in range(j0, j1 + 1):
+            if cells[fb0 + (i >> TILE_SHIFT) * tw + (j >> TILE_SHIFT)] == 0:
+                continue
+            if cells[row + tile_col(j)] >= q_block:
+                dx = x0 + (j + 0.5) * res - cx
+                best2 = min(best2, dx * dx + dy * dy)
+    return math.sqrt(best2)
+
+
+@njit(cache=True, parallel=True)
+def stop_at_walls(maps, height, width, tw, before, poses, radius, q_block, step, x0, y0, res):
+    """The map-aware motion model: a particle's body (a disc of `radius`) stops where it would touch a cell of its
+    own map with q >= q_block, on the straight path from `before` to `poses`, walked in pieces of `step`; the rule
+    of sim.move_with_contact (a piece is refused when it leaves the body closer than radius and closer than the
+    piece before, so a body that starts too close may still back off); the heading keeps its new value. Poses are
+    changed in place; returns how many particles were stopped."""
+    n = poses.shape[0]
+    stopped = np.zeros(n, dtype=np.int64)
+    for p in prange(n):
+        cells = maps[p]
+        bx, by = before[p, 0], before[p, 1]
+        ex, ey = poses[p, 0], poses[p, 1]
+        length = math.hypot(ex - bx, ey - by)
+        reach = radius + length
+        if body_clearance(cells, height, width, tw, bx, by, reach, q_block, x0, y0, res) >= reach:
+            continue  # no blocking cell within radius of any point of the step: most particles end here
+        prev = body_clearance(cells, height, width, tw, bx, by, radius, q_block, x0, y0, res)
+        k = max(1, int(math.ceil(length / step)))
+        for s in range(1, k + 1):
+            f = s / k
+            gap = body_clearance(cells, height, width, tw, bx + f * (ex - bx), by + f * (ey - by), radius, q_block,
+                                 x0, y0, res)
+            if gap < radius and gap < prev:
+                g = (s - 1) / k
+                poses[p, 0] = bx + g * (ex - bx)
+                poses[p, 1] = by + g * (ey - by)
+                stopped[p] = 1
+                break
+            prev = gap
+    return stopped.sum()
+
+
 @njit(cache=True)
 def normalise_log_weights(logw):
     """Weights w_i = exp(l_i - max) / sum: exact in log space."""

@@ -153,3 +153,32 @@ def plan_copies(idx):
 def copy_maps(maps, src, dst):
     for s, d in zip(src, dst):
         maps[d] = maps[s].copy()
+
+
+def body_clearance(grid, cx, cy, radius, q_block, x0, y0, res):
+    """Distance from (cx, cy) to the nearest cell centre with q >= q_block, at most radius."""
+    rows, cols = np.nonzero(grid >= q_block)
+    if len(rows) == 0:
+        return radius
+    dx = x0 + (cols + 0.5) * res - cx
+    dy = y0 + (rows + 0.5) * res - cy
+    return math.sqrt(min(radius * radius, float(np.min(dx * dx + dy * dy))))
+
+
+def stop_at_walls(maps, before, poses, radius, q_block, step, x0, y0, res):
+    """kernels.stop_at_walls on plain (N, H, W) grids: every piece of every step checked against the whole grid."""
+    stopped = 0
+    for p in range(poses.shape[0]):
+        bx, by, ex, ey = before[p, 0], before[p, 1], poses[p, 0], poses[p, 1]
+        k = max(1, int(math.ceil(math.hypot(ex - bx, ey - by) / step)))
+        prev = body_clearance(maps[p], bx, by, radius, q_block, x0, y0, res)
+        for s in range(1, k + 1):
+            f = s / k
+            gap = body_clearance(maps[p], bx + f * (ex - bx), by + f * (ey - by), radius, q_block, x0, y0, res)
+            if gap < radius and gap < prev:
+                g = (s - 1) / k
+                poses[p, 0], poses[p, 1] = bx + g * (ex - bx), by + g * (ey - by)
+                stopped += 1
+                break
+            prev = gap
+    return stopped
