@@ -115,8 +115,7 @@ def test_video_input(tmp_path, camera_json, capsys):
     path = synth.simulated_path(steps=("forward", "forward", "turn_left"))
     video = tmp_path / "walk.avi"
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 5.0, (cam.width, cam.height))
-    if not writer.isOpened():
-        pytest.skip("this OpenCV build writes no MJPG video")
+    assert writer.isOpened(), "the pinned opencv-python-headless writes MJPG video; this build does not"
     for p in path:
         writer.write(scene.frame(p, rng))
     writer.release()
