@@ -283,6 +283,10 @@ def wrap(theta):
     return (np.asarray(theta) + np.pi) % (2 * np.pi) - np.pi
 
 
+BODY_RADIUS = 0.07  # metres: the body as a disc; the front and back sonars (x = +-0.07 m) sit on its edge
+CONTACT_STEP = 0.002  # metres: a step's translation is checked this finely against walls (far below BODY_RADIUS)
+
+
 def compose(pose, delta) -> np.ndarray:
     """Apply body-frame step(s) delta = (dx, dy, dθ) to world pose(s): translation, then rotation.
 
@@ -340,8 +344,13 @@ def gait_displacement(servo_trace, calibration: Calibration | None = None) -> tu
     and back feet are planted, and their tips moving by Δyf, Δyb (metres, +y left) move the body by
     ty = −(Δyf+Δyb)/2 and turn it by dθ = −(Δyf−Δyb)/(Lf+Lb). Feet in the air move nothing.
     """
+    return compose_steps(gait_increments(servo_trace, calibration))
+
+
+def compose_steps(steps) -> tuple[float, float, float]:
+    """Body steps (K, 3), each in the body frame at its start, composed in order into one (dx, dy, dθ)."""
     pose = np.zeros(3)
-    for step in gait_increments(servo_trace, calibration):
+    for step in steps:
         pose = compose(pose, step)
     return (float(pose[0]), float(pose[1]), float(pose[2]))
 

@@ -18,7 +18,8 @@ import numpy as np
 from .errors import ArgumentError, argument_error
 from .gait import commanded_trace, rest_us
 from .jsonfile import read_json
-from .models import REPO_ROOT, Beam, Calibration, cov_sqrt, compose, gait_displacement
+from .models import (BODY_RADIUS, CONTACT_STEP, REPO_ROOT, Beam, Calibration, compose, cov_sqrt,
+                     gait_displacement)
 from .protocol import Command, decode_reply, error_reply, format_reply, parse_line
 from .robot import BaseCrawler
 
@@ -185,10 +186,6 @@ def cast_cone(scene: Scene, pose, beam: Beam, segments: np.ndarray | None = None
 def true_ranges(scene: Scene, pose, beams) -> list[float | None]:
     segs = scene.segments
     return [cast_cone(scene, pose, b, segs) for b in beams]
-
-
-BODY_RADIUS = 0.07  # metres: the body as a disc; the front and back sonars (x = +-0.07 m) sit on its edge
-CONTACT_STEP = 0.002  # metres: a step's translation is checked this finely (far below BODY_RADIUS: no tunnelling)
 
 
 def clearance(segments: np.ndarray, points) -> np.ndarray:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .fastslam import FastSLAM
-from ..sim import BODY_RADIUS
+from ..models import BODY_RADIUS
 from .grid import FREE, OCCUPIED, UNKNOWN, GridSpec, to_tiles
 
 MAP_MARGIN = 0.3  # metres of map around the scene's walls: sonar hits on the outer walls stay inside the grid

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..models import CONTACT_STEP
 from . import kernels, reference
 from .beams import beam_array, range_array
 from .grid import GridSpec, from_tiles, ml_map, q_to_probability, zeros_maps
@@ -13,7 +14,6 @@ from .sensor_model import LIKELIHOODS, MODE_MAP_ONLY, SensorModel
 
 RESAMPLE_THRESHOLD = 0.5  # resample when the normalised ESS 1 / (N sum w^2) falls below this
 BLOCK_Q = 20  # map-aware motion: cells at or above this (p = 0.73, a wall seen a few times) stop a body
-CONTACT_STEP = 0.002  # metres: the pieces a step's translation is checked in (as sim.CONTACT_STEP)
 
 
 def motion_mean_cov(motion, profiles=None):

@@ -3,7 +3,8 @@
 Motion comes from what the pins did (architecture.md): the servo pulses the rig decoded are turned into frames
 (t, [us0..us3]) and fed to the SDK's gait kinematics (models.gait_increments); each frame's body step moves the
 true pose, plus seeded random-walk noise drawn per frame, so a seed gives the same path however the polls fell.
-Whenever the pose changes, the four ranges for it (the SDK's cone casting, sim.cast_cone) go to the rig. Pulses flagged unpowered (fault servo_unpowered) move no leg.
+Whenever the pose changes, the four ranges for it (the SDK's cone casting, sim.cast_cone) go to the rig. Pulses
+flagged unpowered (fault servo_unpowered) move no leg.
 The IMU sees what a level body would: gravity on +z, the yaw rate of the last body step on the gyro's z axis.
 The body is a disc (sim.BODY_RADIUS): a wall stops its translation at contact, as in SimCrawler (one rule, in
 sim.move_with_contact); `contacts` counts the body steps a wall stopped.
@@ -136,10 +137,7 @@ class World:
         if len(frames) < 2:
             return (0.0, 0.0, 0.0)
         steps = models.gait_increments(frames, self.calibration)
-        total = np.zeros(3)
-        for step in steps:
-            total = models.compose(total, step)
-        dx, dy, dth = (float(v) for v in total)
+        dx, dy, dth = models.compose_steps(steps)
         span_s = frames[-1][0] - frames[0][0]
         self.yaw_rate = dth / span_s if span_s > 0 else 0.0
         if len(steps) == 0:
