@@ -93,3 +93,51 @@ def test_prior_map_gives_every_particle_the_scene():
     short = ["forward"] * 8 + ["turn_left"] * 3
     known = run_experiment(particles=50, seed=3, route=short, prior_map="truth").metrics
     assert known["prior_map"] == "truth" and known["max_error_m"] < 0.05
+
+
+def test_accuracy_table_on_held_out_seeds_in_worker_processes(capsys):
+    """--first-seed picks the seeds, --jobs runs them in worker processes with the same figures as in-process."""
+    from isas_crawler.slam import accuracy
+
+    one = accuracy.run(seeds=2, particles=(20,), first_seed=5, jobs=1, progress=lambda m: None)
+    two = accuracy.run(seeds=2, particles=(20,), first_seed=5, jobs=2, progress=lambda m: None)
+    assert [r["first_seed"] for r in one] == [5] * len(one) and len(one) == 4  # sonar, heuristic x heading known, +-10
+    for a, b in zip(one, two):
+        assert a == b
+    direct = [run_experiment(particles=20, seed=s).metrics for s in (5, 6)]
+    row = one[0]
+    assert (row["likelihood"], row["start_heading"]) == ("sonar", "known")
+    assert row["max_error_m"] == pytest.approx(float(np.median([m["max_error_m"] for m in direct])))
+    assert row["mean_pose_max_error_m"] == pytest.approx(float(np.median([m["mean_pose_max_error_m"] for m in direct])))
+    text = accuracy.table(one)
+    assert "weighted mean pose" in text and text.count("\n") == len(one) + 1
+    assert accuracy.main(["--seeds", "1", "--particles", "1", "--first-seed", "3"]) == 0
+    assert "| 1 | - | known |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        accuracy.main(["--jobs", "0"])
+
+
+def test_accuracy_model_option_changes_one_field_and_refuses_bad_ones():
+    from isas_crawler.slam import accuracy
+    from isas_crawler.slam.sensor_model import SensorModel
+
+    m = accuracy.sensor_model(["cell_var=0.25", "temper=0.4"])
+    assert (m.cell_var, m.temper, m.w_hit) == (0.25, 0.4, SensorModel().w_hit)
+    for bad in (["cellvar=1"], ["temper"], ["temper=x"], ["temper=2"]):
+        with pytest.raises(ValueError):
+            accuracy.sensor_model(bad)
+    with pytest.raises(SystemExit):
+        accuracy.main(["--model", "temper=2"])
+
+
+def test_particle_spread_is_the_nearest_particle_and_the_weighted_median():
+    from isas_crawler.slam.experiment import particle_spread
+
+    f = make_filter(4, start=(0.0, 0.0, 0.0), seed=1)
+    f.poses[:] = [[0.03, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, -0.05, 0.0], [0.2, 0.0, 0.0]]
+    f.log_weights[:] = np.log([0.1, 0.3, 0.4, 0.2])
+    # sorted by error: 0.01 (w 0.3), 0.03 (0.1), 0.05 (0.4) -> half the weight is reached at 0.05
+    nearest, half = particle_spread(f, (0.0, 0.0, 0.0))
+    assert nearest == pytest.approx(0.01) and half == pytest.approx(0.05)
+    m = run_experiment(particles=30, seed=2, route=["forward"] * 5).metrics
+    assert 0 <= m["nearest_particle_max_error_m"] <= m["half_weight_max_error_m"]

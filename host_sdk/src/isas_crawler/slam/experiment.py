@@ -99,6 +99,17 @@ def set_prior_map(slam: FastSLAM, scene, kind: str) -> None:
     slam.maps[:] = to_tiles(q) if slam.backend == "numba" else q
 
 
+def particle_spread(slam: FastSLAM, true_pose) -> tuple[float, float]:
+    """How far the particle set is from the truth: the nearest particle's position error, and the error within
+    which half the weight lies (the weighted median). The first says whether the set still holds the truth, the
+    second how wide the filter's own belief is around it."""
+    e = np.hypot(slam.poses[:, 0] - true_pose[0], slam.poses[:, 1] - true_pose[1])
+    order = np.argsort(e, kind="stable")
+    cw = np.cumsum(slam.weights[order])
+    half = order[min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(order) - 1)]
+    return float(e[order[0]]), float(e[half])
+
+
 def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), walls=None, seed=None,
                 likelihood: str = "sonar", unknown_heading: float | None = None, resolution: float = 0.02,
                 samples: int = SCAN_SAMPLES, average_noise: bool = True, model=None, best_by: str = "lineage",
@@ -162,6 +173,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     true_poses = [crawler.true_pose]
     est = [slam.best_pose]
     est_mean = [slam.mean_pose]
+    spread = [particle_spread(slam, crawler.true_pose)]
     if on_step:
         on_step(0, crawler, slam)
     for k, name in enumerate(route, 1):
@@ -170,8 +182,10 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         true_poses.append(crawler.true_pose)
         est.append(slam.best_pose)
         est_mean.append(slam.mean_pose)
+        spread.append(particle_spread(slam, crawler.true_pose))
         if on_step:
             on_step(k, crawler, slam)
+    spread = np.array(spread)
     elapsed = time.perf_counter() - t0
     true_poses = np.array(true_poses)
     est = np.array(est)
@@ -197,6 +211,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         "mean_pose_final_error_m": float(mean_err[-1]),
         "mean_pose_max_error_m": float(mean_err.max()),
         "path_max_error_m": float(path_err.max()),
+        "nearest_particle_max_error_m": float(spread[:, 0].max()),
+        "half_weight_max_error_m": float(spread[:, 1].max()),
         "path_mean_error_m": float(path_err.mean()),
         "resamples": slam.n_resamples,
         "stopped_at_walls": slam.n_stopped,

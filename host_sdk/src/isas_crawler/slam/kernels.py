@@ -16,7 +16,7 @@ from numba import njit, prange
 from .grid import TILE, TILE_MASK, TILE_SHIFT
 from .memory import prefetch, stream_copy
 from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y
-from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_FREE_RANGE,
+from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CELL_VAR, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
                            P_OCC_WIDTH, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_NEW, P_W_RAND, P_W_SHORT)
 
@@ -321,7 +321,7 @@ def beam_update_into(cells, height, width, tw, pose, c, s, beam, z, params, x0, 
         r_cap = r_free
     else:
         sigma = beam[B_SIGMA0] + beam[B_K] * z
-        sigma_e = math.sqrt(sigma * sigma + 0.25 * res * res)
+        sigma_e = math.sqrt(sigma * sigma + params[P_CELL_VAR] * res * res)
         b = band_half_width(z, beam, params)
         r_free = min(z - b, params[P_FREE_RANGE])
         q_occ = occupied_increment(z, t, res, params)

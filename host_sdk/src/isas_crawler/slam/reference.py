@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y
-from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_FREE_RANGE,
+from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CELL_VAR, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
                            P_OCC_WIDTH, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_NEW, P_W_RAND, P_W_SHORT)
 
@@ -60,7 +60,7 @@ def beam_log_likelihood(grid, pose, beam, z, params, x0, y0, res):
         p = params[P_P_NOECHO_OBSTACLE] if (mask & (grid > 0)).any() else params[P_P_NOECHO_CLEAR]
         return params[P_TEMPER] * math.log(p)
     sigma = beam[B_SIGMA0] + beam[B_K] * z
-    sigma_e = math.sqrt(sigma * sigma + 0.25 * res * res)
+    sigma_e = math.sqrt(sigma * sigma + params[P_CELL_VAR] * res * res)
     b = band_half_width(z, beam, params)
     mask, r2 = cone_mask(grid.shape, pose, beam, min(r_max, z + params[P_CAP_K] * sigma_e), x0, y0, res)
     occ = mask & (grid > 0)

@@ -12,7 +12,7 @@ from .grid import Q_MAX, log_odds_to_q
 
 (P_Q_OCC, P_Q_FREE, P_Q_MAX, P_FREE_RANGE, P_NOECHO_FREE_RANGE, P_BAND_MIN, P_BAND_K, P_W_HIT, P_W_NEW,
  P_W_SHORT, P_W_RAND, P_P_NOECHO_OBSTACLE, P_P_NOECHO_CLEAR, P_LAMBDA_SHORT, P_CAP_K, P_TEMPER, P_OCC_WIDTH,
- P_COUNT) = range(18)
+ P_CELL_VAR, P_COUNT) = range(19)
 
 MODE_SONAR, MODE_HEURISTIC, MODE_MAP_ONLY = 0, 1, 2
 LIKELIHOODS = {"sonar": MODE_SONAR, "heuristic": MODE_HEURISTIC}
@@ -30,8 +30,12 @@ class SensorModel:
       a no-echo (or max-range) reading gives no occupied evidence, only l_free up to noecho_free_range.
     Likelihood p(z | map, pose), z* = range to the nearest occupied cell (q > 0) in the cone:
       p = w_hit N(z; z*, sigma_e) + w_new u N(0; 0, sigma_e) [z < z* - b]
-          + w_short lambda e^(-lambda z) / (1 - e^(-lambda z*)) [z < z*] + w_rand / R,  sigma_e^2 = sigma(z)^2 + (res / 2)^2, u = share of unknown cells in the band at z,
+          + w_short lambda e^(-lambda z) / (1 - e^(-lambda z*)) [z < z*] + w_rand / R,  sigma_e^2 = sigma(z)^2 + cell_var res^2, u = share of unknown cells in the band at z,
       no echo: p_noecho_obstacle if some occupied cell lies in the cone, else p_noecho_clear.
+    cell_var: z* is a cell centre, while the wall it stands for lies somewhere in that cell. One cell's offset,
+    uniform over a cell, has variance res^2 / 12; z* is the nearest of the few occupied cells the cone holds at
+    that range, and the nearest of k uniform offsets has variance k / ((k + 1)^2 (k + 2)) res^2: 0.0375 for k = 3.
+    0.04 was chosen on held-out seeds 50-149 among 0, 0.02, 0.04, 1/12 and the earlier 1/4 (docs/slam.md).
     temper (<= 1) flattens the log-likelihood because neighbouring readings are not independent.
     """
 
@@ -51,6 +55,7 @@ class SensorModel:
     cap_k: float = 5.0
     temper: float = 0.5
     occ_width: float = 0.03
+    cell_var: float = 0.04
 
     def __post_init__(self):
         if not (self.l_occ > 0 and self.l_free < 0):
@@ -64,6 +69,8 @@ class SensorModel:
             raise ValueError("temper must lie in (0, 1]")
         if self.occ_width <= 0:
             raise ValueError("occ_width must be > 0")
+        if self.cell_var < 0:
+            raise ValueError("cell_var must be >= 0")
         if self.band_min <= 0 or self.free_range < 0 or self.noecho_free_range < 0 or self.lambda_short <= 0:
             raise ValueError("band_min, lambda_short must be > 0, free ranges >= 0")
 
@@ -86,6 +93,7 @@ class SensorModel:
         v[P_CAP_K] = self.cap_k
         v[P_TEMPER] = self.temper
         v[P_OCC_WIDTH] = self.occ_width
+        v[P_CELL_VAR] = self.cell_var
         return v
 
 
