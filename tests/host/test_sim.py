@@ -218,3 +218,29 @@ def test_sim_crawler_walking_into_a_wall_stops_there_and_can_turn_and_back_off(t
         assert c.true_pose[0] < x_stop
     notes = runlog.read_runlog(log_path, types=("note",))
     assert any("wall stopped" in r["text"] for r in notes)
+
+
+def test_sim_crawler_measured_turn_is_the_true_turn_plus_gyro_noise_from_its_own_stream():
+    s = sim.load_scene(sim.default_scene_path())
+    c = sim.SimCrawler(s, seed=3)
+    plain = sim.SimCrawler(s, seed=3, gyro_sigma=0.0)  # same world stream: the gyro's draws never touch it
+    errors = []
+    for k in range(400):
+        name = ("turn_left", "forward", "turn_right", "backward")[k % 4]
+        before = c.true_pose[2]
+        c.walk(name)
+        plain.walk(name)
+        true_turn = (c.true_pose[2] - before + math.pi) % (2 * math.pi) - math.pi
+        assert plain.measured_turn == pytest.approx(true_turn, abs=1e-12)
+        errors.append(c.measured_turn - true_turn)
+    assert np.array_equal(c.true_path, plain.true_path)
+    errors = np.array(errors)
+    assert abs(errors.mean()) < 4 * models.GYRO_TURN_SIGMA / math.sqrt(len(errors))
+    assert errors.std() == pytest.approx(models.GYRO_TURN_SIGMA, rel=0.15)
+    again = sim.SimCrawler(s, seed=3)
+    again.walk("turn_left")
+    first = sim.SimCrawler(s, seed=3)
+    first.walk("turn_left")
+    assert again.measured_turn == first.measured_turn
+    with pytest.raises(ValueError, match="gyro_sigma"):
+        sim.SimCrawler(s, seed=1, gyro_sigma=-1.0)

@@ -141,3 +141,21 @@ def test_particle_spread_is_the_nearest_particle_and_the_weighted_median():
     assert nearest == pytest.approx(0.01) and half == pytest.approx(0.05)
     m = run_experiment(particles=30, seed=2, route=["forward"] * 5).metrics
     assert 0 <= m["nearest_particle_max_error_m"] <= m["half_weight_max_error_m"]
+
+
+def test_experiment_with_the_gyro_keeps_the_true_path_and_the_heading():
+    """gyro=True: the same true path (the gyro draws from its own stream), and odometry plus gyro holds the heading
+    far better than odometry alone (0.3 degrees per motion against the gait's 1.3 to 4.6)."""
+    from isas_crawler.slam import accuracy
+
+    plain = run_experiment(particles=1, seed=8)
+    gyro = run_experiment(particles=1, seed=8, gyro=True)
+    assert np.array_equal(plain.true_poses, gyro.true_poses) and gyro.metrics["gyro"] and not plain.metrics["gyro"]
+    def heading_errors(r):
+        return np.abs((r.est_poses[:, 2] - r.true_poses[:, 2] + math.pi) % (2 * math.pi) - math.pi)
+    # the gyro's error walks: 0.3 degrees times sqrt(113 motions) is 3.2 degrees at the end
+    assert heading_errors(gyro).max() < math.radians(10) < math.radians(20) < heading_errors(plain).max()
+    assert gyro.metrics["max_error_m"] < plain.metrics["max_error_m"]
+    rows = accuracy.run(seeds=1, particles=(1,), first_seed=8, gyro=True, progress=lambda m: None)
+    assert rows[0]["likelihood"] == "- + gyro" and rows[0]["gyro"]
+    assert rows[0]["max_error_m"] == pytest.approx(gyro.metrics["max_error_m"])

@@ -176,3 +176,34 @@ def test_readings_objects_and_calibration_profiles():
     s.update(z)
     s.step("forward", z)
     assert s.n_updates == 2 and np.all(np.isfinite(s.poses))
+
+
+def test_condition_on_turn_is_the_kalman_update_of_the_heading_change():
+    from isas_crawler.slam.fastslam import condition_on_turn
+
+    cov = np.array([[4e-6, 0.0, 2e-5], [0.0, 9e-6, 0.0], [2e-5, 0.0, 5e-4]])
+    mean, post = condition_on_turn((0.03, 0.0, 0.0), cov, 0.02, 0.005)
+    s = 5e-4 + 0.005 ** 2
+    assert mean[2] == pytest.approx(0.02 * 5e-4 / s) and mean[0] == pytest.approx(0.03 + 0.02 * 2e-5 / s)
+    assert mean[1] == 0.0 and post[1, 1] == pytest.approx(9e-6)
+    assert post[2, 2] == pytest.approx(1 / (1 / 5e-4 + 1 / 0.005 ** 2))
+    assert np.all(np.linalg.eigvalsh(post) > 0) and np.allclose(post, post.T)
+    same, exact = condition_on_turn((0.0, 0.0, 0.3), np.diag([1e-6, 1e-6, 0.0]), 0.5, 0.0)  # nothing to update
+    assert np.array_equal(same, [0.0, 0.0, 0.3]) and np.array_equal(exact, np.diag([1e-6, 1e-6, 0.0]))
+
+
+def test_predict_with_a_measured_turn_samples_the_conditioned_step():
+    s = FastSLAM(20000, beams=SONAR_BEAMS, noise=NOISE, seed=4)
+    s.predict(TURN, turn=0.25, turn_sigma=0.01)
+    th = s.poses[:, 2]
+    var_post = 1 / (1 / 0.03 ** 2 + 1 / 0.01 ** 2)
+    assert th.mean() == pytest.approx(0.3 + var_post / 0.01 ** 2 * (0.25 - 0.3), abs=4e-4)
+    assert th.std() == pytest.approx(math.sqrt(var_post), rel=0.03)
+    assert s.poses[:, 0].std() == pytest.approx(0.003, rel=0.03)  # translation uncorrelated: unchanged
+    before = s.poses.copy()
+    for bad in (math.nan, math.inf):
+        with pytest.raises(ValueError, match="turn"):
+            s.predict(TURN, turn=bad)
+    with pytest.raises(ValueError, match="turn_sigma"):
+        s.step(TURN, [0.5, 0.5, 0.5, 0.5], turn=0.1, turn_sigma=-0.1)
+    assert np.array_equal(before, s.poses)

@@ -18,12 +18,13 @@ import numpy as np
 from .errors import ArgumentError, argument_error
 from .gait import commanded_trace, rest_us
 from .jsonfile import read_json
-from .models import (BODY_RADIUS, CONTACT_STEP, REPO_ROOT, Beam, Calibration, compose, cov_sqrt,
+from .models import (BODY_RADIUS, CONTACT_STEP, GYRO_TURN_SIGMA, REPO_ROOT, Beam, Calibration, compose, cov_sqrt,
                      gait_displacement)
 from .protocol import Command, decode_reply, error_reply, format_reply, parse_line
 from .robot import BaseCrawler
 
 SCENES_DIR = REPO_ROOT / "scenes"
+GYRO_STREAM = 11  # SimCrawler's gyro noise: random stream [seed, GYRO_STREAM], apart from the world's
 
 
 def default_scene_path() -> Path:
@@ -232,13 +233,22 @@ class SimCrawler(BaseCrawler):
     MOVEs). US: the cone is cast from the true pose, each reading gets the sonar noise model and is rounded to mm
     as the firmware reports it. The seed makes a run reproducible. The body is a disc of `body_radius`: a wall
     stops its translation at contact (move_with_contact), the rotation still happens; `contacts` counts the
-    movements a wall stopped.
+    movements a wall stopped. `measured_turn` is the last MOVE's heading change as an integrated z gyro would
+    measure it (models.GYRO_TURN_SIGMA), drawn from a random stream of its own, so reading it or not leaves the
+    true path of a seed as it was.
     """
 
     def __init__(self, scene: Scene, seed=None, calibration: Calibration | None = None,
-                 body_radius: float = BODY_RADIUS, **kw):
+                 body_radius: float = BODY_RADIUS, gyro_sigma: float = GYRO_TURN_SIGMA, **kw):
         super().__init__(calibration=calibration, **kw)
+        if not (math.isfinite(gyro_sigma) and gyro_sigma >= 0):
+            raise ValueError(f"gyro_sigma must be >= 0 rad, got {gyro_sigma!r}")
         self.body_radius = float(body_radius)
+        self.gyro_sigma = float(gyro_sigma)
+        self.measured_turn = 0.0  # rad: the last MOVE's heading change as the gyro saw it
+        self._gyro_rng = np.random.default_rng([int(seed), GYRO_STREAM] if isinstance(seed, (int, np.integer))
+                                               else None)
+        self._turn = 0.0
         self.contacts = 0
         self.scene = scene
         self.seed = seed
@@ -333,9 +343,11 @@ class SimCrawler(BaseCrawler):
         b, f, k, lo, hi, n = move
         cov = cov_sqrt(self._noise_cov(move))
         ms = 0.0
+        self._turn = 0.0
         for _ in range(n):
             trace = _movement_trace((b, f, k, lo, hi), tuple(self._us), self.calibration)
             ms += self._drive(trace, cov)
+        self.measured_turn = self._turn + float(self._gyro_rng.normal(0.0, self.gyro_sigma))
         return int(round(ms))
 
     def _drive(self, trace, noise_sqrt) -> float:
@@ -343,6 +355,7 @@ class SimCrawler(BaseCrawler):
         delta = np.array(gait_displacement(trace, self.calibration))
         if noise_sqrt is not None:
             delta = delta + noise_sqrt @ self.rng.standard_normal(3)
+        self._turn += float(delta[2])  # a wall stops the translation only: the body turns in full
         self._pose, hit = move_with_contact(self._segments, self._pose, delta, self.body_radius)
         if hit:
             self.contacts += 1

@@ -1,6 +1,7 @@
 """The accuracy table of docs/slam.md: medians over seeds of the simulated experiment (experiment.py).
 
-    python -m isas_crawler.slam.accuracy [--seeds 10] [--first-seed 0] [--jobs 1] [--particles 1,1000] [--json FILE]
+    python -m isas_crawler.slam.accuracy [--seeds 10] [--first-seed 0] [--jobs 1] [--particles 1,1000] [--gyro]
+                                         [--model FIELD=VALUE ...] [--json FILE]
     python -m isas_crawler.slam.accuracy --prior-maps [--seeds 10]   (localisation against mapping, 1,000 particles)
 
 The issue's figures are medians over seeds 0-9. A median of ten maxima moves by about a centimetre between two
@@ -37,8 +38,8 @@ def configurations(particles=(1, 1000), heading_deg=10.0):
 
 
 def _metrics(args):
-    n, s, lk, h, model = args
-    return run_experiment(particles=n, seed=s, likelihood=lk, unknown_heading=h, model=model).metrics
+    n, s, lk, h, model, gyro = args
+    return run_experiment(particles=n, seed=s, likelihood=lk, unknown_heading=h, model=model, gyro=gyro).metrics
 
 
 def sensor_model(settings=()) -> SensorModel:
@@ -75,16 +76,19 @@ def _map(fn, items, jobs):
         return pool.map(fn, items, chunksize=1)
 
 
-def run(seeds=10, particles=(1, 1000), heading_deg=10.0, progress=None, first_seed=0, jobs=1, model=None):
+def run(seeds=10, particles=(1, 1000), heading_deg=10.0, progress=None, first_seed=0, jobs=1, model=None,
+        gyro=False):
     """One row per configuration: medians (and the worst) over seeds first_seed .. first_seed + seeds - 1; jobs > 1
-    runs the seeds in that many worker processes (the same figures: every run is seeded); model: a SensorModel."""
+    runs the seeds in that many worker processes (the same figures: every run is seeded); model: a SensorModel;
+    gyro: the filter also gets each motion's gyro-measured heading change (run_experiment)."""
     progress = progress or (lambda m: print(m, file=sys.stderr, flush=True))
     rows = []
     seed_list = range(first_seed, first_seed + seeds)
     for n, lk, h in configurations(particles, heading_deg):
         t0 = time.perf_counter()
-        per_seed = _map(_metrics, [(n, s, lk, h, model) for s in seed_list], jobs)
-        row = {"particles": n, "likelihood": lk if n > 1 else "-", "start_heading": "known" if h is None
+        per_seed = _map(_metrics, [(n, s, lk, h, model, gyro) for s in seed_list], jobs)
+        row = {"particles": n, "likelihood": (lk if n > 1 else "-") + (" + gyro" if gyro else ""),
+               "gyro": bool(gyro), "start_heading": "known" if h is None
                else f"+-{heading_deg:g} deg", "seeds": seeds, "first_seed": first_seed,
                "steps": per_seed[0]["steps"]}
         for c in COLUMNS:
@@ -147,6 +151,8 @@ def main(argv=None) -> int:
     ap.add_argument("--heading-deg", type=float, default=10.0, help="unknown start heading, +- degrees")
     ap.add_argument("--model", action="append", default=[], metavar="FIELD=VALUE",
                     help="change a SensorModel field, e.g. --model cell_var=0.25 (repeatable)")
+    ap.add_argument("--gyro", action="store_true",
+                    help="the filter also gets each motion's heading change from a simulated z gyro (not the report's)")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     ap.add_argument("--prior-maps", action="store_true",
                     help="instead: 1,000 particles given the scene's map beforehand (truth, walls, free) against none")
@@ -165,7 +171,8 @@ def main(argv=None) -> int:
         rows = run_prior_maps(a.seeds, model=model)
         print(prior_table(rows))
     else:
-        rows = run(a.seeds, counts, a.heading_deg, first_seed=a.first_seed, jobs=a.jobs, model=model)
+        rows = run(a.seeds, counts, a.heading_deg, first_seed=a.first_seed, jobs=a.jobs, model=model,
+                   gyro=a.gyro)
         print(table(rows))
     if a.json:
         with open(a.json, "w") as f:

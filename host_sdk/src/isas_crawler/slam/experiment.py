@@ -140,7 +140,7 @@ def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), wall
 def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0, likelihood: str = "sonar",
                    unknown_heading: float | None = None, calibration=None, resolution: float = 0.02,
                    samples: int = 10, model=None, on_step=None, average_noise: bool = True,
-                   best_by: str = "lineage", prior_map: str | None = None) -> ExperimentResult:
+                   best_by: str = "lineage", prior_map: str | None = None, gyro: bool = False) -> ExperimentResult:
     """Walk `route` (profile names; default scenes/table.route.json) in `scene` (default scenes/table.json).
 
     unknown_heading: the true start heading is off by an offset drawn uniformly in +-unknown_heading (from the
@@ -148,6 +148,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     prior_map: a diagnostic that separates localisation from mapping: every particle starts with the scene
     rasterised into its map ("truth": walls occupied and the rest free; "walls": only the walls; "free": only the
     free cells away from the walls), at PRIOR_Q log-odds steps; None: the empty map of a real first run.
+    gyro: the filter also gets each motion's heading change as an integrated z gyro measures it
+    (SimCrawler.measured_turn, models.GYRO_TURN_SIGMA), not in the report's experiment; the true path is the same.
     """
     from .. import sim as simmod
     from ..models import default_calibration
@@ -178,7 +180,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         on_step(0, crawler, slam)
     for k, name in enumerate(route, 1):
         crawler.walk(name)
-        slam.step(name, crawler.scan(samples))
+        turn = crawler.measured_turn if gyro else None
+        slam.step(name, crawler.scan(samples), turn=turn, turn_sigma=crawler.gyro_sigma)
         true_poses.append(crawler.true_pose)
         est.append(slam.best_pose)
         est_mean.append(slam.mean_pose)
@@ -207,6 +210,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         "likelihood": likelihood,
         "unknown_heading_rad": float(unknown_heading or 0.0),
         "prior_map": prior_map,
+        "gyro": bool(gyro),
         "final_heading_error_rad": float(heading_err[-1]),
         "mean_pose_final_error_m": float(mean_err[-1]),
         "mean_pose_max_error_m": float(mean_err.max()),

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..models import CONTACT_STEP
+from ..models import CONTACT_STEP, GYRO_TURN_SIGMA
 from . import kernels, reference
 from .beams import beam_array, range_array
 from .grid import GridSpec, from_tiles, ml_map, q_to_probability, zeros_maps
@@ -36,6 +36,21 @@ def motion_mean_cov(motion, profiles=None):
     if not np.allclose(cov, cov.T, atol=1e-12):
         raise ValueError("motion covariance must be symmetric")
     return mean, cov
+
+
+def condition_on_turn(mean, cov, turn, sigma):
+    """The step's Gaussian N(mean, cov) given a measurement turn = dθ + v, v ~ N(0, sigma²) (a gyro's integrated
+    heading change): the Kalman update of the step with an observation of its third component. Returns (mean,
+    cov); the translation moves too when cov correlates it with dθ."""
+    mean = np.asarray(mean, dtype=np.float64)
+    cov = np.asarray(cov, dtype=np.float64)
+    s = cov[2, 2] + sigma * sigma
+    if s <= 0.0:  # a noise-free step and a perfect gyro: nothing to update
+        return mean.copy(), cov.copy()
+    k = cov[:, 2] / s
+    innovation = (turn - mean[2] + math.pi) % (2 * math.pi) - math.pi
+    cov_post = cov - np.outer(k, cov[2, :])
+    return mean + k * innovation, 0.5 * (cov_post + cov_post.T)
 
 
 def cholesky_psd(cov):
@@ -127,9 +142,19 @@ class FastSLAM:
         self._parents = [np.arange(self.n)]  # slot of each particle's ancestor in the step before
 
     # -- filter steps -------------------------------------------------------------------------------------------
-    def predict(self, motion) -> None:
-        """Sample every pose from the motion model (body-frame delta ~ N(mean, cov), translate then rotate)."""
-        if isinstance(motion, str) and motion in self._factors:
+    def predict(self, motion, turn: float | None = None, turn_sigma: float = GYRO_TURN_SIGMA) -> None:
+        """Sample every pose from the motion model (body-frame delta ~ N(mean, cov), translate then rotate).
+
+        turn: the step's heading change as measured by a gyro (rad; SimCrawler.measured_turn), with standard
+        deviation turn_sigma: the proposal then samples the step given that measurement (condition_on_turn). It
+        says the same of every particle's step, so it leaves the weights alone."""
+        if turn is not None:
+            turn = float(turn)
+            if not (math.isfinite(turn) and math.isfinite(turn_sigma) and turn_sigma >= 0):
+                raise ValueError(f"turn must be finite and turn_sigma >= 0, got {turn!r}, {turn_sigma!r}")
+            mean, cov = condition_on_turn(*motion_mean_cov(motion, self.profiles), turn, turn_sigma)
+            chol = cholesky_psd(cov)
+        elif isinstance(motion, str) and motion in self._factors:
             mean, chol = self._factors[motion]
         else:
             mean, cov = motion_mean_cov(motion, self.profiles)
@@ -156,10 +181,12 @@ class FastSLAM:
         scan's beams if they differ from the constructor's (any count, scan to scan)."""
         return self._update(*self._scan(ranges, beams, noise))
 
-    def step(self, motion, scan, beams=None, noise=None) -> float:
-        """predict(motion), then update(scan); both are checked first, so bad input changes nothing."""
+    def step(self, motion, scan, beams=None, noise=None, turn: float | None = None,
+             turn_sigma: float = GYRO_TURN_SIGMA) -> float:
+        """predict(motion, turn, turn_sigma), then update(scan); the scan is checked first, and predict checks its
+        own input before it moves a particle, so bad input changes nothing."""
         b, z = self._scan(scan, beams, noise)
-        self.predict(motion)
+        self.predict(motion, turn, turn_sigma)
         return self._update(b, z)
 
     def _scan(self, ranges, beams, noise):
