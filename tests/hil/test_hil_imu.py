@@ -1,8 +1,11 @@
 """IMU through the chain: raw MPU-6050 registers in the rig → the firmware's burst read → JSON in mg, 0.01 °/s, 0.01 °C."""
 
+import math
+
 import requests
 
 from hil_helpers import get, status
+from isas_crawler import Crawler
 
 
 def div_round(num, den):
@@ -22,7 +25,7 @@ def test_imu_values_round_trip(clean):
                 "az_mg": div_round(raw["az"] * 1000, 16384), "gx_cdps": div_round(raw["gx"] * 100, 131),
                 "gy_cdps": div_round(raw["gy"] * 100, 131), "gz_cdps": div_round(raw["gz"] * 100, 131),
                 "temp_cC": div_round(raw["temp"] * 10, 34) + 3653}
-    assert body == expected
+    assert {k: body[k] for k in expected} == expected and set(body) == set(expected) | {"yaw_cdeg"}
     assert twin.rig.imu_state()["asleep"] == "0"          # the firmware woke the part up
     twin.world.hold_imu(-16384, 0, 0, 0, 0, -13100, 3400)
     code, body, _ = get(twin, "imu")
@@ -53,3 +56,25 @@ def test_a_resting_twin_feels_gravity(twin):
     assert (body["ax_mg"], body["ay_mg"], body["az_mg"]) == (0, 0, 1000)
     assert (body["gx_cdps"], body["gy_cdps"], body["gz_cdps"]) == (0, 0, 0)
     assert abs(body["temp_cC"] - 2500) <= 1
+
+
+def test_imu_yaw_sums_the_z_rate_while_the_gait_runs(clean):
+    """The real ELF reads the z rate over I2C while a gait runs and sums it: with the rate held at 10 deg/s, IMU's
+    yaw after a MOVE is 10 deg/s times the gait's duration, and it holds until the next MOVE. (The world's own
+    gyro reaches the rig a poll late, after a turn's last step; the firmware's sum is checked against a rate that
+    does not move.)"""
+    twin = clean
+    crawler = Crawler.connect(twin.url, password=twin.password, timeout=10)
+    try:
+        for gz, name in ((1310, "forward"), (-2620, "turn_left")):
+            twin.world.hold_imu(0, 0, 16384, 0, 0, gz, 0)
+            result = crawler.walk(name)
+            rate_cdps = div_round(gz * 100, 131)
+            expected = rate_cdps * result.duration  # 0.01 deg
+            reading = crawler.imu()
+            assert abs(reading.raw["yaw_cdeg"] - expected) <= 0.01 * abs(expected) + 2, (reading.raw, expected)
+            assert reading.turn == math.radians(reading.raw["yaw_cdeg"] / 100)
+            twin.world.hold_imu(0, 0, 16384, 0, 0, 13100, 0)  # idle: a rate now adds nothing
+            assert crawler.imu().raw["yaw_cdeg"] == reading.raw["yaw_cdeg"]
+    finally:
+        crawler.close()

@@ -244,3 +244,16 @@ def test_sim_crawler_measured_turn_is_the_true_turn_plus_gyro_noise_from_its_own
     assert again.measured_turn == first.measured_turn
     with pytest.raises(ValueError, match="gyro_sigma"):
         sim.SimCrawler(s, seed=1, gyro_sigma=-1.0)
+
+
+def test_sim_imu_reply_carries_the_measured_turn_and_older_replies_have_none():
+    from isas_crawler.readings import ImuReading
+
+    c = sim.SimCrawler(sim.load_scene(sim.default_scene_path()), seed=2)
+    assert c.imu().turn == 0.0  # no MOVE yet
+    c.turn_right()
+    reading = c.imu()
+    assert reading.raw["yaw_cdeg"] == round(math.degrees(c.measured_turn) * 100)
+    assert reading.turn == pytest.approx(c.measured_turn, abs=math.radians(0.005))
+    old = {k: 0 for k in ("ax_mg", "ay_mg", "az_mg", "gx_cdps", "gy_cdps", "gz_cdps", "temp_cC")}
+    assert ImuReading.from_reply(old).turn is None  # a firmware before the yaw sum

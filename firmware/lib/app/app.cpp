@@ -56,11 +56,12 @@ static uint8_t run(uint8_t origin, const Command *c, Reply *r, bool *deferred) {
       gait_owner = origin;
       gait_done = false;
       gait_start(&m, hal_millis());
+      imu_yaw_start(hal_millis());
       *deferred = true;
       return ERR_NONE;
     }
     case CMD_IMU: {
-      ImuReading m = {0, 0, 0, 0, 0, 0, 0};
+      ImuReading m = {0, 0, 0, 0, 0, 0, 0, 0};
       uint8_t e = imu_read(&m);
       if (!e) reply_imu(r, &m);
       return e;
@@ -86,6 +87,7 @@ static uint8_t run(uint8_t origin, const Command *c, Reply *r, bool *deferred) {
     case CMD_STOP: {
       bool was = gait_stop(hal_millis());
       if (was) gait_done = true;
+      imu_yaw_stop(hal_millis());
       reply_stop(r, was);
       return ERR_NONE;
     }
@@ -134,7 +136,13 @@ void app_background(void) {
   if (inside) return;
   inside = true;
   hal_wdt_pet();
-  if (gait_poll(hal_millis())) gait_done = true;
+  uint32_t now = hal_millis();
+  if (gait_poll(now)) {
+    gait_done = true;
+    imu_yaw_stop(now);
+  } else {
+    imu_yaw_poll(now);  // nothing unless a gait's sum is running
+  }
   if (gait_done && (gait_owner == ORIGIN_USB || gait_owner == ORIGIN_SERIAL1)) {
     gait_done = false;
     console_send(gait_owner == ORIGIN_USB ? &usb : &ser1, fill_move);

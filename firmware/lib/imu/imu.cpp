@@ -6,16 +6,23 @@
 #include "twi.h"
 
 #define REG_ACCEL_XOUT_H 0x3B
+#define REG_GYRO_ZOUT_H 0x47
 #define REG_PWR_MGMT_1 0x6B
 #define REG_WHO_AM_I 0x75
 #define WHO_AM_I_VALUE 0x68
 #define PWR_CLOCK_PLL_X 0x01  // awake, clocked from the X gyro (the register map's advice)
 
 static bool awake;
+static bool yaw_on;
+static int16_t yaw_rate;   // 0.01 deg/s, the last z rate read
+static uint32_t yaw_t;     // ms, when it was read
+static int32_t yaw_sum;    // 0.01 deg/s times ms: 1e-5 deg
 
 void imu_init(void) {
   twi_init();
   awake = false;
+  yaw_on = false;
+  yaw_sum = 0;
 }
 
 static uint8_t to_error(uint8_t twi) {
@@ -34,22 +41,69 @@ int16_t imu_accel_mg(int16_t raw) { return scale(raw, 125, 11); }               
 int16_t imu_gyro_cdps(int16_t raw) { return scale(raw, 50027, 16); }              // 100/131
 int16_t imu_temp_cC(int16_t raw) { return (int16_t)(scale(raw, 19275, 16) + 3653); }  // 100/340, +36.53
 
+static uint8_t wake(void) {
+  if (awake) return ERR_NONE;
+  uint8_t id;
+  uint8_t e = to_error(twi_read_regs(IMU_ADDR, REG_WHO_AM_I, &id, 1));
+  if (e) return e;
+  if (id != WHO_AM_I_VALUE) return ERR_IMU_BAD_ID;
+  e = to_error(twi_write_reg(IMU_ADDR, REG_PWR_MGMT_1, PWR_CLOCK_PLL_X));
+  if (!e) awake = true;
+  return e;
+}
+
+// Reads b[n] from reg on an awake device; an error puts it back to sleep in our books, so the next
+// read wakes it again (it may have been power-cycled).
+static uint8_t read_awake(uint8_t reg, uint8_t *b, uint8_t n) {
+  uint8_t e = wake();
+  if (!e) e = to_error(twi_read_regs(IMU_ADDR, reg, b, n));
+  if (e) awake = false;
+  return e;
+}
+
+// NOTE: the sum saturates beyond what imu_yaw_cdeg can report, and a piece (the time between two
+// background calls) stays far under the 85 s at full rate that would overflow 32 bits (25,013 cdps).
+#define YAW_SUM_LIMIT 40000000L
+
+static void yaw_add(uint32_t now_ms) {
+  int32_t s = yaw_sum + (int32_t)yaw_rate * (int32_t)(now_ms - yaw_t);
+  yaw_sum = s > YAW_SUM_LIMIT ? YAW_SUM_LIMIT : s < -YAW_SUM_LIMIT ? -YAW_SUM_LIMIT : s;
+  yaw_t = now_ms;
+}
+
+static void yaw_sample(uint32_t now_ms) {
+  yaw_add(now_ms);
+  uint8_t b[2];
+  yaw_rate = read_awake(REG_GYRO_ZOUT_H, b, 2) ? 0 : imu_gyro_cdps((int16_t)((uint16_t)b[0] << 8 | b[1]));
+}
+
+void imu_yaw_start(uint32_t now_ms) {
+  yaw_rate = 0;
+  yaw_t = now_ms;
+  yaw_sample(now_ms);
+  yaw_sum = 0;
+  yaw_on = true;
+}
+
+void imu_yaw_poll(uint32_t now_ms) {
+  if (yaw_on && now_ms - yaw_t >= IMU_YAW_PERIOD_MS) yaw_sample(now_ms);
+}
+
+void imu_yaw_stop(uint32_t now_ms) {
+  if (!yaw_on) return;
+  yaw_add(now_ms);
+  yaw_on = false;
+}
+
+int16_t imu_yaw_cdeg(void) {
+  int32_t c = (yaw_sum >= 0 ? yaw_sum + 500 : yaw_sum - 500) / 1000;  // 1e-5 deg to 0.01 deg, to nearest
+  return c > 32767 ? 32767 : c < -32767 ? -32767 : (int16_t)c;
+}
+
 uint8_t imu_read(ImuReading *out) {
   uint8_t b[14];
-  uint8_t e;
-  if (!awake) {
-    e = to_error(twi_read_regs(IMU_ADDR, REG_WHO_AM_I, b, 1));
-    if (e) return e;
-    if (b[0] != WHO_AM_I_VALUE) return ERR_IMU_BAD_ID;
-    e = to_error(twi_write_reg(IMU_ADDR, REG_PWR_MGMT_1, PWR_CLOCK_PLL_X));
-    if (e) return e;
-    awake = true;
-  }
-  e = to_error(twi_read_regs(IMU_ADDR, REG_ACCEL_XOUT_H, b, sizeof b));
-  if (e) {
-    awake = false;  // wake it again next time (it may have been power-cycled)
-    return e;
-  }
+  uint8_t e = read_awake(REG_ACCEL_XOUT_H, b, sizeof b);
+  if (e) return e;
   // NOTE: one loop over a table, not seven inlined 32-bit multiplies (about 150 B less flash).
   static const uint16_t mul[7] PROGMEM = {125, 125, 125, 19275, 50027, 50027, 50027};
   int16_t v[7];  // register order: accel x y z, temperature, gyro x y z
@@ -64,5 +118,6 @@ uint8_t imu_read(ImuReading *out) {
   out->gx_cdps = v[4];
   out->gy_cdps = v[5];
   out->gz_cdps = v[6];
+  out->yaw_cdeg = imu_yaw_cdeg();
   return ERR_NONE;
 }

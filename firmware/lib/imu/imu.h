@@ -6,6 +6,16 @@
 
 void imu_init(void);
 uint8_t imu_read(ImuReading *out);  // ERR_NONE, ERR_IMU_ABSENT, ERR_IMU_STUCK or ERR_IMU_BAD_ID
+                                    // (out->yaw_cdeg: imu_yaw_cdeg())
+
+// The heading change of a movement: the z rate integrated while a gait runs. start clears the sum and
+// reads the rate; poll adds the last rate times the time since it was read, then reads it again, every
+// IMU_YAW_PERIOD_MS; stop adds the last piece and holds the sum until the next start. A read that fails
+// counts as a rate of zero (and imu_read then reports the device's error).
+void imu_yaw_start(uint32_t now_ms);
+void imu_yaw_poll(uint32_t now_ms);
+void imu_yaw_stop(uint32_t now_ms);
+int16_t imu_yaw_cdeg(void);  // 0.01 deg since the last start, counter-clockwise positive, saturating
 // Scaling of raw register values (exposed for tests).
 int16_t imu_accel_mg(int16_t raw);
 int16_t imu_gyro_cdps(int16_t raw);

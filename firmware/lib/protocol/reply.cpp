@@ -141,8 +141,9 @@ void reply_stop(Reply *r, bool was_moving) {
 }
 
 void reply_imu(Reply *r, const ImuReading *m) {
-  reply_fmt(r, PSTR("{\"ax_mg\":%,\"ay_mg\":%,\"az_mg\":%,\"gx_cdps\":%,\"gy_cdps\":%,\"gz_cdps\":%,\"temp_cC\":%}"),
-            m->ax_mg, m->ay_mg, m->az_mg, m->gx_cdps, m->gy_cdps, m->gz_cdps, m->temp_cC);
+  reply_fmt(r, PSTR("{\"ax_mg\":%,\"ay_mg\":%,\"az_mg\":%,\"gx_cdps\":%,\"gy_cdps\":%,\"gz_cdps\":%,\"temp_cC\":%,"
+                    "\"yaw_cdeg\":%}"),
+            m->ax_mg, m->ay_mg, m->az_mg, m->gx_cdps, m->gy_cdps, m->gz_cdps, m->temp_cC, m->yaw_cdeg);
 }
 
 static uint8_t reset_word(uint8_t f) {

@@ -37,6 +37,7 @@ void reply_stop(Reply *r, bool was_moving);
 
 struct ImuReading {
   int16_t ax_mg, ay_mg, az_mg, gx_cdps, gy_cdps, gz_cdps, temp_cC;
+  int16_t yaw_cdeg;  // heading change of the last movement (imu_yaw_cdeg)
 };
 void reply_imu(Reply *r, const ImuReading *m);
 

@@ -287,7 +287,8 @@ def wrap(theta):
 # assumed standard deviation, not a measured one. MPU-6050 at ±250 °/s: rate noise 0.005 °/s/√Hz (0.01° over a
 # 4 s gait), a zero-rate offset left after an at-rest calibration of some 0.05 °/s (0.2° over 4 s), a scale error
 # of about 1 % (0.17° of a 17° turn): together about 0.3° per movement, against 1.3° (forward) to 4.6° (step right)
-# of the gait's own heading spread. The firmware does not integrate the gyro yet; SimCrawler.measured_turn does.
+# of the gait's own heading spread. The firmware sums the z rate over a MOVE (IMU's yaw_cdeg, Crawler.imu().turn);
+# SimCrawler.measured_turn simulates that sum.
 GYRO_TURN_SIGMA = math.radians(0.3)
 
 BODY_RADIUS = 0.07  # metres: the body as a disc; the front and back sonars (x = +-0.07 m) sit on its edge

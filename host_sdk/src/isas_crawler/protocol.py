@@ -186,7 +186,7 @@ def format_reply(word: str, *values, stopped=False) -> str:
     if w == "SERVO":
         return _dump({"servo": values[0], "us": values[1]})
     if w == "IMU":
-        keys = ("ax_mg", "ay_mg", "az_mg", "gx_cdps", "gy_cdps", "gz_cdps", "temp_cC")
+        keys = ("ax_mg", "ay_mg", "az_mg", "gx_cdps", "gy_cdps", "gz_cdps", "temp_cC", "yaw_cdeg")
         return _dump(dict(zip(keys, values)))
     if w == "STOP":
         return _dump({"stop": True, "was": values[0]})

@@ -73,17 +73,22 @@ def reduce_readings(sensor: int, raw, rule: str = "sigma", k: float = 3.0) -> So
 
 @dataclass(frozen=True)
 class ImuReading:
-    """One MPU-6050 burst: acceleration (m/s²), rotation rate (rad/s), temperature (°C); raw as the firmware sent."""
+    """One MPU-6050 burst: acceleration (m/s²), rotation rate (rad/s), temperature (°C); raw as the firmware sent.
+    turn: the heading change of the last MOVE (rad, counter-clockwise), the z rate the firmware integrated while
+    the gait ran; None from a firmware without it."""
     accel: tuple[float, float, float]
     gyro: tuple[float, float, float]
     temp_c: float
     raw: dict
+    turn: float | None = None
 
     @classmethod
     def from_reply(cls, r: dict) -> "ImuReading":
         acc = tuple(r[k] * 1e-3 * G for k in ("ax_mg", "ay_mg", "az_mg"))
         gyr = tuple(math.radians(r[k] * 0.01) for k in ("gx_cdps", "gy_cdps", "gz_cdps"))
-        return cls(acc, gyr, r["temp_cC"] * 0.01, dict(r))
+        yaw = r.get("yaw_cdeg")
+        turn = math.radians(yaw * 0.01) if isinstance(yaw, int) and not isinstance(yaw, bool) else None
+        return cls(acc, gyr, r["temp_cC"] * 0.01, dict(r), turn)
 
 
 @dataclass(frozen=True)

@@ -306,7 +306,8 @@ class SimCrawler(BaseCrawler):
         if w == "IMU":
             n = self.rng.normal
             return format_reply("IMU", *(int(round(v)) for v in (n(0, 5), n(0, 5), 1000 + n(0, 5), n(0, 20),
-                                                                 n(0, 20), n(0, 20), 2400 + n(0, 10))))
+                                                                 n(0, 20), n(0, 20), 2400 + n(0, 10),
+                                                                 math.degrees(self.measured_turn) * 100)))
         if w == "STATUS":
             return format_reply("STATUS", {"fw": "sim", "up_ms": int((time.monotonic() - self._t0) * 1000),
                                            "reset": "power", "ram_free": 0, "gait": "idle",

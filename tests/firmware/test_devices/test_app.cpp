@@ -90,7 +90,27 @@ TEST_F(App, ImuErrorsAndReading) {
   twi_host.present = true;
   twi_host.regs[0x3F] = 0x40;  // az = 16384: 1 g
   EXPECT_EQ(call(ORIGIN_USB, "imu").json,
-            "{\"ax_mg\":0,\"ay_mg\":0,\"az_mg\":1000,\"gx_cdps\":0,\"gy_cdps\":0,\"gz_cdps\":0,\"temp_cC\":3653}");
+            "{\"ax_mg\":0,\"ay_mg\":0,\"az_mg\":1000,\"gx_cdps\":0,\"gy_cdps\":0,\"gz_cdps\":0,\"temp_cC\":3653,"
+            "\"yaw_cdeg\":0}");
+}
+
+TEST_F(App, ImuYawIsTheTurnOfTheLastMove) {
+  twi_host.regs[0x47] = 0x05;  // gz = 1310: 10 deg/s for the whole gait
+  twi_host.regs[0x48] = 0x1E;
+  type("MOVE,-60,0,0,0,100,1\n");
+  frames(400);
+  ASSERT_EQ(usb_out, "{\"move\":1,\"done\":1,\"ms\":3800}\n");
+  // 3.8 s at 10 deg/s, read every frame of 20 ms (IMU_YAW_PERIOD_MS 10): 38 deg
+  std::string j = call(ORIGIN_USB, "IMU").json;
+  EXPECT_NE(j.find("\"yaw_cdeg\":3800}"), std::string::npos) << j;
+  frames(100);  // idle: no more sum
+  EXPECT_NE(call(ORIGIN_USB, "IMU").json.find("\"yaw_cdeg\":3800}"), std::string::npos);
+  twi_host.regs[0x47] = 0xFA;  // -10 deg/s, and a STOP after 0.6 s
+  twi_host.regs[0x48] = 0xE2;
+  type("MOVE,100,100,100,0,100,5\n");
+  frames(30);
+  type("STOP\n");
+  EXPECT_NE(call(ORIGIN_USB, "IMU").json.find("\"yaw_cdeg\":-600}"), std::string::npos);
 }
 
 TEST_F(App, ServoSetThenRamps) {

@@ -53,7 +53,7 @@ static std::string format(const std::string &command, const std::string &data) {
     reply_servo(&r, (uint8_t)num(0), (uint16_t)num(1));
   } else if (command == "IMU") {
     ImuReading m{(int16_t)num(0), (int16_t)num(1), (int16_t)num(2), (int16_t)num(3),
-                 (int16_t)num(4), (int16_t)num(5), (int16_t)num(6)};
+                 (int16_t)num(4), (int16_t)num(5), (int16_t)num(6), (int16_t)num(7)};
     reply_imu(&r, &m);
   } else {
     ADD_FAILURE() << "no formatter for " << command;
