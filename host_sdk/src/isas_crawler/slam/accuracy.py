@@ -102,13 +102,18 @@ def run(seeds=10, particles=(1, 1000), heading_deg=10.0, progress=None, first_se
     return rows
 
 
-def run_prior_maps(seeds=10, particles=1000, progress=None, model=None):
+def _prior_metrics(args):
+    n, s, prior, model = args
+    return run_experiment(particles=n, seed=s, prior_map=prior, model=model).metrics
+
+
+def run_prior_maps(seeds=10, particles=1000, progress=None, model=None, jobs=1):
     """The experiment with the scene given to the filter beforehand (experiment.set_prior_map): how far the error
     comes from building the map rather than from locating the crawler in it. Rows: no prior, then PRIOR_MAPS."""
     progress = progress or (lambda m: print(m, file=sys.stderr, flush=True))
     rows = []
     for prior in (None,) + PRIOR_MAPS:
-        per_seed = [run_experiment(particles=particles, seed=s, prior_map=prior, model=model).metrics for s in range(seeds)]
+        per_seed = _map(_prior_metrics, [(particles, s, prior, model) for s in range(seeds)], jobs)
         row = {"prior_map": prior or "none (the real run)", "particles": particles, "seeds": seeds}
         for c in ("final_error_m", "max_error_m", "mean_error_m", "mean_pose_max_error_m",
                   "nearest_particle_max_error_m", "half_weight_max_error_m"):
@@ -168,7 +173,7 @@ def main(argv=None) -> int:
     if a.seeds < 1 or min(counts) < 1 or a.jobs < 1 or a.first_seed < 0:
         ap.error("--seeds, --jobs and particle counts must be >= 1, --first-seed >= 0")
     if a.prior_maps:
-        rows = run_prior_maps(a.seeds, model=model)
+        rows = run_prior_maps(a.seeds, model=model, jobs=a.jobs)
         print(prior_table(rows))
     else:
         rows = run(a.seeds, counts, a.heading_deg, first_seed=a.first_seed, jobs=a.jobs, model=model,
