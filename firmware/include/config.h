@@ -65,6 +65,7 @@
 #define IMU_TWI_HZ 100000UL
 #define IMU_TWI_TIMEOUT_US 2000          /* per bus step (start, address, byte, stop) */
 #define IMU_YAW_PERIOD_MS 10             /* z rate read this often while a gait runs (the turn's sum) */
+#define IMU_YAW_SETTLE_MS 300            /* ... and for this long after it ended (the body settles) */
 
 /* ---- Link (Yun Bridge on Serial1) ----------------------------------------------------------------- */
 #define BRIDGE_BAUD 250000UL

@@ -1,11 +1,13 @@
 """IMU through the chain: raw MPU-6050 registers in the rig → the firmware's burst read → JSON in mg, 0.01 °/s, 0.01 °C."""
 
 import math
+import time
 
+import pytest
 import requests
 
 from hil_helpers import get, status
-from isas_crawler import Crawler
+from isas_crawler import Crawler, models
 
 
 def div_round(num, den):
@@ -58,23 +60,48 @@ def test_a_resting_twin_feels_gravity(twin):
     assert abs(body["temp_cC"] - 2500) <= 1
 
 
+SETTLE_S = 0.3  # config.h IMU_YAW_SETTLE_MS: the sum runs on this long after the gait
+
+
+def settled(twin):
+    """Wait (wall time) until the firmware has run past the settling of the last gait."""
+    time.sleep(2 * SETTLE_S / max(twin.speed, 0.5))
+
+
 def test_imu_yaw_sums_the_z_rate_while_the_gait_runs(clean):
-    """The real ELF reads the z rate over I2C while a gait runs and sums it: with the rate held at 10 deg/s, IMU's
-    yaw after a MOVE is 10 deg/s times the gait's duration, and it holds until the next MOVE. (The world's own
-    gyro reaches the rig a poll late, after a turn's last step; the firmware's sum is checked against a rate that
-    does not move.)"""
+    """The real ELF reads the z rate over I2C while a gait runs and settles, and sums it: with the rate held at
+    10 deg/s, IMU's yaw after a MOVE is 10 deg/s times the gait's duration plus the settling, held until the
+    next MOVE."""
     twin = clean
     crawler = Crawler.connect(twin.url, password=twin.password, timeout=10)
     try:
         for gz, name in ((1310, "forward"), (-2620, "turn_left")):
             twin.world.hold_imu(0, 0, 16384, 0, 0, gz, 0)
             result = crawler.walk(name)
-            rate_cdps = div_round(gz * 100, 131)
-            expected = rate_cdps * result.duration  # 0.01 deg
+            settled(twin)
+            expected = div_round(gz * 100, 131) * (result.duration + SETTLE_S)  # 0.01 deg
             reading = crawler.imu()
             assert abs(reading.raw["yaw_cdeg"] - expected) <= 0.01 * abs(expected) + 2, (reading.raw, expected)
-            assert reading.turn == math.radians(reading.raw["yaw_cdeg"] / 100)
+            assert reading.turn == pytest.approx(math.radians(reading.raw["yaw_cdeg"] / 100), rel=1e-12)
             twin.world.hold_imu(0, 0, 16384, 0, 0, 13100, 0)  # idle: a rate now adds nothing
             assert crawler.imu().raw["yaw_cdeg"] == reading.raw["yaw_cdeg"]
+    finally:
+        crawler.close()
+
+
+def test_imu_yaw_after_a_turn_in_the_twin_is_the_turn(clean):
+    """With the world's own gyro (the yaw rate of the frames it consumed, given to the rig a poll late), the
+    firmware's sum over the gait and its settling is the MOVE's turn."""
+    twin = clean
+    twin.world.release_imu()
+    crawler = Crawler.connect(twin.url, password=twin.password, timeout=10)
+    try:
+        for name in ("turn_left", "turn_right", "forward"):
+            before = twin.world.true_pose[2]
+            crawler.walk(name)
+            true_turn = float(models.wrap(twin.world.wait_idle()[2] - before))
+            settled(twin)
+            turn = crawler.imu().turn
+            assert abs(turn - true_turn) < math.radians(0.5) + 0.15 * abs(true_turn), (name, turn, true_turn)
     finally:
         crawler.close()

@@ -140,9 +140,8 @@ void app_background(void) {
   if (gait_poll(now)) {
     gait_done = true;
     imu_yaw_stop(now);
-  } else {
-    imu_yaw_poll(now);  // nothing unless a gait's sum is running
   }
+  imu_yaw_poll(now);  // nothing unless a gait's sum is running
   if (gait_done && (gait_owner == ORIGIN_USB || gait_owner == ORIGIN_SERIAL1)) {
     gait_done = false;
     console_send(gait_owner == ORIGIN_USB ? &usb : &ser1, fill_move);

@@ -17,6 +17,8 @@ static bool yaw_on;
 static int16_t yaw_rate;   // 0.01 deg/s, the last z rate read
 static uint32_t yaw_t;     // ms, when it was read
 static int32_t yaw_sum;    // 0.01 deg/s times ms: 1e-5 deg
+static bool yaw_settling;  // the gait ended; the sum runs until yaw_end
+static uint32_t yaw_end;
 
 void imu_init(void) {
   twi_init();
@@ -83,16 +85,23 @@ void imu_yaw_start(uint32_t now_ms) {
   yaw_sample(now_ms);
   yaw_sum = 0;
   yaw_on = true;
+  yaw_settling = false;
 }
 
 void imu_yaw_poll(uint32_t now_ms) {
-  if (yaw_on && now_ms - yaw_t >= IMU_YAW_PERIOD_MS) yaw_sample(now_ms);
+  if (!yaw_on) return;
+  if (yaw_settling && (int32_t)(now_ms - yaw_end) >= 0) {
+    yaw_add(yaw_end);  // the last piece ends where the settling does
+    yaw_on = false;
+  } else if (now_ms - yaw_t >= IMU_YAW_PERIOD_MS) {
+    yaw_sample(now_ms);
+  }
 }
 
 void imu_yaw_stop(uint32_t now_ms) {
-  if (!yaw_on) return;
-  yaw_add(now_ms);
-  yaw_on = false;
+  if (!yaw_on || yaw_settling) return;
+  yaw_settling = true;
+  yaw_end = now_ms + IMU_YAW_SETTLE_MS;
 }
 
 int16_t imu_yaw_cdeg(void) {

@@ -8,10 +8,11 @@ void imu_init(void);
 uint8_t imu_read(ImuReading *out);  // ERR_NONE, ERR_IMU_ABSENT, ERR_IMU_STUCK or ERR_IMU_BAD_ID
                                     // (out->yaw_cdeg: imu_yaw_cdeg())
 
-// The heading change of a movement: the z rate integrated while a gait runs. start clears the sum and
-// reads the rate; poll adds the last rate times the time since it was read, then reads it again, every
-// IMU_YAW_PERIOD_MS; stop adds the last piece and holds the sum until the next start. A read that fails
-// counts as a rate of zero (and imu_read then reports the device's error).
+// The heading change of a movement: the z rate integrated while a gait runs and the body settles. start
+// clears the sum and reads the rate; poll adds the last rate times the time since it was read, then reads
+// it again, every IMU_YAW_PERIOD_MS; stop (the gait ended) lets the sum run IMU_YAW_SETTLE_MS longer (a
+// servo reaches its last target after its pulse does), then poll adds the last piece and holds the sum
+// until the next start. A read that fails counts as a rate of zero (imu_read then reports the error).
 void imu_yaw_start(uint32_t now_ms);
 void imu_yaw_poll(uint32_t now_ms);
 void imu_yaw_stop(uint32_t now_ms);

@@ -95,22 +95,26 @@ TEST_F(App, ImuErrorsAndReading) {
 }
 
 TEST_F(App, ImuYawIsTheTurnOfTheLastMove) {
-  twi_host.regs[0x47] = 0x05;  // gz = 1310: 10 deg/s for the whole gait
+  twi_host.regs[0x47] = 0x05;  // gz = 1310: 10 deg/s for the whole gait and its settling
   twi_host.regs[0x48] = 0x1E;
   type("MOVE,-60,0,0,0,100,1\n");
   frames(400);
   ASSERT_EQ(usb_out, "{\"move\":1,\"done\":1,\"ms\":3800}\n");
-  // 3.8 s at 10 deg/s, read every frame of 20 ms (IMU_YAW_PERIOD_MS 10): 38 deg
+  // (3.8 s + IMU_YAW_SETTLE_MS) at 10 deg/s, read every frame of 20 ms (IMU_YAW_PERIOD_MS 10)
+  std::string want = "\"yaw_cdeg\":" + std::to_string(3800 + IMU_YAW_SETTLE_MS) + "}";
   std::string j = call(ORIGIN_USB, "IMU").json;
-  EXPECT_NE(j.find("\"yaw_cdeg\":3800}"), std::string::npos) << j;
+  EXPECT_NE(j.find(want), std::string::npos) << j;
   frames(100);  // idle: no more sum
-  EXPECT_NE(call(ORIGIN_USB, "IMU").json.find("\"yaw_cdeg\":3800}"), std::string::npos);
+  EXPECT_NE(call(ORIGIN_USB, "IMU").json.find(want), std::string::npos);
   twi_host.regs[0x47] = 0xFA;  // -10 deg/s, and a STOP after 0.6 s
   twi_host.regs[0x48] = 0xE2;
   type("MOVE,100,100,100,0,100,5\n");
   frames(30);
   type("STOP\n");
-  EXPECT_NE(call(ORIGIN_USB, "IMU").json.find("\"yaw_cdeg\":-600}"), std::string::npos);
+  frames(IMU_YAW_SETTLE_MS / 20 + 2);
+  want = "\"yaw_cdeg\":-" + std::to_string(600 + IMU_YAW_SETTLE_MS) + "}";
+  j = call(ORIGIN_USB, "IMU").json;
+  EXPECT_NE(j.find(want), std::string::npos) << j;
 }
 
 TEST_F(App, ServoSetThenRamps) {

@@ -104,15 +104,21 @@ TEST_F(Imu, YawSumsTheZRateOverAMovement) {
   put16(0x47, -2620);  // -20 deg/s from here
   imu_yaw_poll(2000);  // the 10 deg/s read at 1500 held until 2000
   EXPECT_EQ(imu_yaw_cdeg(), 1000);
-  imu_yaw_stop(2250);  // -20 deg/s for 0.25 s
+  imu_yaw_stop(2250);  // the gait ends; the body settles for IMU_YAW_SETTLE_MS more
+  imu_yaw_stop(2260);  // a second stop does not move the end
+  imu_yaw_poll(2250);  // -20 deg/s for 0.25 s
   EXPECT_EQ(imu_yaw_cdeg(), 500);
+  put16(0x47, 0);
+  imu_yaw_poll(2400);  // -20 deg/s held until 2400, then still
+  EXPECT_EQ(imu_yaw_cdeg(), 200);
   put16(0x47, 13100);
-  imu_yaw_poll(3000);  // stopped: the sum holds
-  imu_yaw_stop(3000);
-  EXPECT_EQ(imu_yaw_cdeg(), 500);
+  imu_yaw_poll(2250 + IMU_YAW_SETTLE_MS + 20);  // the still piece up to the end, and no further
+  EXPECT_EQ(imu_yaw_cdeg(), 200);
+  imu_yaw_poll(3000);  // ended: the sum holds
+  EXPECT_EQ(imu_yaw_cdeg(), 200);
   ImuReading m;
   ASSERT_EQ(imu_read(&m), ERR_NONE);
-  EXPECT_EQ(m.yaw_cdeg, 500);
+  EXPECT_EQ(m.yaw_cdeg, 200);
   imu_yaw_start(4000);  // a new movement starts from zero
   EXPECT_EQ(imu_yaw_cdeg(), 0);
 }
@@ -121,12 +127,10 @@ TEST_F(Imu, YawSaturatesAndCountsAFailedReadAsNoRate) {
   put16(0x47, 32767);  // 250 deg/s for 200 s: far beyond +-327.67 deg
   imu_yaw_start(0);
   for (uint32_t ms = 10; ms <= 200000; ms += 1000) imu_yaw_poll(ms);
-  imu_yaw_stop(200000);
   EXPECT_EQ(imu_yaw_cdeg(), 32767);
   put16(0x47, -32768);  // the other way, polled once a minute: saturated, not wrapped
   imu_yaw_start(0);
   for (uint32_t ms = 60000; ms <= 600000; ms += 60000) imu_yaw_poll(ms);
-  imu_yaw_stop(600000);
   EXPECT_EQ(imu_yaw_cdeg(), -32767);
   put16(0x47, 1310);
   imu_yaw_start(0);
@@ -135,7 +139,8 @@ TEST_F(Imu, YawSaturatesAndCountsAFailedReadAsNoRate) {
   imu_yaw_poll(1000);
   twi_host.present = true;
   imu_yaw_poll(1010);  // awake again: 10 deg/s from here
-  imu_yaw_stop(2010);
+  imu_yaw_stop(2010 - IMU_YAW_SETTLE_MS);
+  imu_yaw_poll(2010);
   // 10 deg/s for the 0.1 s before it vanished, 0 for the 0.91 s without it, 10 deg/s for the last 1 s
   EXPECT_EQ(imu_yaw_cdeg(), 100 + 0 + 1000);
 }
