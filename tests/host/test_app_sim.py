@@ -182,10 +182,11 @@ def test_controller_over_an_unreachable_robot_fails_clearly():
     robot.close()
 
 
-@pytest.mark.parametrize("heading_deg", [None, 10.0])
-def test_sim_through_the_controller_matches_the_slam_experiment(heading_deg):
+@pytest.mark.parametrize("heading_deg,gyro", [(None, False), (10.0, False), (None, True)])
+def test_sim_through_the_controller_matches_the_slam_experiment(heading_deg, gyro):
     """The controller's path (crawler API, run log) and slam.experiment's direct loop see the same world and the
-    same filter: the figures of `crawler sim` and of the SLAM's accuracy table agree run for run."""
+    same filter: the figures of `crawler sim` and of the SLAM's accuracy table agree run for run, with the gyro
+    (the IMU's turn after each MOVE) too."""
     import math
 
     from isas_crawler.app.runs import simulate
@@ -193,8 +194,10 @@ def test_sim_through_the_controller_matches_the_slam_experiment(heading_deg):
     from isas_crawler.slam.experiment import run_experiment
     scene = load_scene(ROOT / "scenes" / "table.json")
     route = load_route(ROOT / "scenes" / "table.route.json")[:25]
-    ctl, m = simulate(scene, route, 50, 4, unknown_heading_deg=heading_deg)
-    r = run_experiment(scene, route, 50, 4, unknown_heading=math.radians(heading_deg) if heading_deg else None)
+    ctl, m = simulate(scene, route, 50, 4, unknown_heading_deg=heading_deg, gyro=gyro)
+    r = run_experiment(scene, route, 50, 4, unknown_heading=math.radians(heading_deg) if heading_deg else None,
+                       gyro=gyro)
+    assert m["gyro"] == r.metrics["gyro"] == gyro
     np.testing.assert_allclose(np.array(ctl.true_route), r.true_poses)
     np.testing.assert_allclose(np.array(ctl.est_route), r.est_poses)
     assert m["final_error_m"] == pytest.approx(r.metrics["final_error_m"])
@@ -211,3 +214,30 @@ def test_gui_refuses_clearly_without_a_display_or_with_bad_options(tmp_path, mon
                           (["--target", "twin", "--firmware", "none.elf"], "make build")):
         assert main(["gui", *args]) == 2, args
         assert message in capsys.readouterr().err, args
+
+
+def test_sim_with_the_gyro_from_the_command_line_and_a_firmware_without_it(tmp_path, capsys):
+    from isas_crawler.cli import main
+    from isas_crawler.readings import ImuReading
+
+    assert main(["sim", "--steps", "6", "--particles", "20", "--gyro", "--out", str(tmp_path)]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["gyro"] is True and m["steps"] == 6
+    imu_commands = [r for r in read_runlog(tmp_path / "run.jsonl") if r["type"] == "command" and r["line"] == "IMU"]
+    assert len(imu_commands) == 6  # one IMU read after each MOVE's scan
+
+    class OldFirmware(SimCrawler):  # an IMU reply from before the firmware summed the z rate
+        def imu(self):
+            r = super().imu().raw
+            return ImuReading.from_reply({k: v for k, v in r.items() if k != "yaw_cdeg"})
+
+    scene = load_scene(ROOT / "scenes" / "table.json")
+    log = RunLog(tmp_path / "old.jsonl")
+    robot = OldFirmware(scene, seed=1, log=log)
+    ctl = Controller(robot, make_slam(10, start=scene.start, walls=scene.walls, seed=1), truth=lambda: robot.true_pose,
+                     walls=scene.walls, gyro=True)
+    ctl.enqueue("forward", "turn_left")
+    assert ctl.execute() == 2
+    log.close()
+    notes = [r["text"] for r in read_runlog(tmp_path / "old.jsonl") if r["type"] == "note"]
+    assert sum("no gyro turn" in t for t in notes) == 2

@@ -304,7 +304,7 @@ class SimCrawler(BaseCrawler):
         if w == "MOVE":
             return format_reply("MOVE", a[5], a[5], self._move(a))
         if w == "IMU":
-            n = self.rng.normal
+            n = self._gyro_rng.normal  # the IMU's own stream: reading it leaves the world's draws alone
             return format_reply("IMU", *(int(round(v)) for v in (n(0, 5), n(0, 5), 1000 + n(0, 5), n(0, 20),
                                                                  n(0, 20), n(0, 20), 2400 + n(0, 10),
                                                                  math.degrees(self.measured_turn) * 100)))

@@ -31,6 +31,8 @@ def register(subparsers):
                    help="particle weights: the sonar range likelihood or the report's 1/(1+MSE) heuristic")
     p.add_argument("--unknown-heading", type=float, metavar="DEG",
                    help="the true start heading is off by up to ±DEG (seeded) and the filter starts uncertain")
+    p.add_argument("--gyro", action="store_true",
+                   help="each step's prediction also gets the IMU's summed z rate over the MOVE (docs/slam.md)")
     p.add_argument("--out", metavar="DIR", default="out/sim", help="output directory (default out/sim)")
     p.set_defaults(func=main_sim)
 
@@ -125,11 +127,11 @@ def main_sim(args) -> int:
     except (SceneError, RouteError) as e:
         return _fail("sim", e)
     out = Path(args.out)
-    print(f"sim: scene {scene_path}, {route_desc}, {args.particles} particles, likelihood {args.likelihood}",
-          file=sys.stderr)
+    print(f"sim: scene {scene_path}, {route_desc}, {args.particles} particles, likelihood {args.likelihood}"
+          + (", gyro" if args.gyro else ""), file=sys.stderr)
     if args.seeds:
         progress = Progress(5 * args.seeds, "sim seeds")
-        rows = seed_table(scene, names, args.particles, args.seeds, args.seed, progress=progress)
+        rows = seed_table(scene, names, args.particles, args.seeds, args.seed, progress=progress, gyro=args.gyro)
         out.mkdir(parents=True, exist_ok=True)
         (out / "seeds.json").write_text(json.dumps({"scene": str(scene_path), "route": route_desc,
                                                     "steps": names if isinstance(names, int) else len(names),
@@ -139,7 +141,7 @@ def main_sim(args) -> int:
         return 0
     progress = Progress(names if isinstance(names, int) else len(names), "sim")
     _, m = simulate(scene, names, args.particles, args.seed, args.likelihood, args.unknown_heading, out=out,
-                    progress=progress, title=scene.name)
+                    progress=progress, title=scene.name, gyro=args.gyro)
     print(_summary_line("sim", m))
     print(f"written: {', '.join(m['files'].values())}", file=sys.stderr)
     return 0

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import CrawlerError
 from ..models import PROFILE_NAMES, default_calibration
 
 
@@ -45,8 +46,9 @@ class Controller:
     with start= the true start pose (the report's convention is that both start at the origin).
     """
 
-    def __init__(self, crawler, slam, calibration=None, truth=None, runlog=None, walls=None):
+    def __init__(self, crawler, slam, calibration=None, truth=None, runlog=None, walls=None, gyro=False):
         self.crawler = crawler
+        self.gyro = bool(gyro)  # after each one-step MOVE, FastSLAM gets the firmware's summed z rate (IMU turn)
         self.slam = slam
         self.calibration = calibration or default_calibration()
         self.profiles = self.calibration.profiles
@@ -117,17 +119,35 @@ class Controller:
         t0 = time.monotonic()
         profile = self.profiles[name]
         reply = getattr(self.crawler, name)()  # one MOVE, logged by the crawler
-        for _ in range(_steps_done(reply, profile.move[5])):
-            self.slam.predict(profile)
+        steps = _steps_done(reply, profile.move[5])
         try:
             ranges, truth = self._scan_and_log()
         except Exception:
             # the crawler moved but could not measure: keep the prediction so the route stays honest
+            self._predict(profile, steps, None)
             self._record(name, [None] * len(self.last_ranges or [0] * 4), self._true_pose(), updated=False)
             raise
+        # the gyro's sum is read after the scan: the firmware sums IMU_YAW_SETTLE_MS past the gait
+        self._predict(profile, steps, self._measured_turn() if self.gyro and steps == 1 else None)
         self.slam.update(ranges)
         self._record(name, ranges, truth)
         self.elapsed_s += time.monotonic() - t0
+
+    def _predict(self, profile, steps, turn):
+        for _ in range(steps):
+            self.slam.predict(profile, turn=turn)
+
+    def _measured_turn(self):
+        """The last MOVE's heading change from the IMU (rad); None, with a note in the log, from a firmware
+        without the sum or an IMU that does not answer (the step then goes on the gait model alone)."""
+        try:
+            turn = self.crawler.imu().turn
+        except CrawlerError as e:
+            self._log("note", text=f"no gyro turn for this step: {e}")
+            return None
+        if turn is None:
+            self._log("note", text="no gyro turn for this step: the firmware's IMU reply has no yaw_cdeg")
+        return turn
 
     def _scan_and_log(self):
         """(ranges, true pose or None): the true pose first (the twin's world settles), then the scan. Reads are
@@ -182,7 +202,8 @@ class Controller:
         m = {"particles": int(self.slam.n), "steps": self.steps,
              "final_error_m": None, "max_error_m": None, "mean_error_m": None,
              "seed": extra.pop("seed", None), "likelihood": getattr(self.slam, "likelihood", None),
-             "resamples": int(getattr(self.slam, "n_resamples", 0)), "slam_and_robot_s": round(self.elapsed_s, 3)}
+             "resamples": int(getattr(self.slam, "n_resamples", 0)), "slam_and_robot_s": round(self.elapsed_s, 3),
+             "gyro": self.gyro}
         if err is not None and len(err):
             m.update(final_error_m=float(err[-1]), max_error_m=float(err.max()), mean_error_m=float(err.mean()))
             t = np.array(self.true_route)

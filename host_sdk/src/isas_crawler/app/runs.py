@@ -81,12 +81,13 @@ def map_metrics(slam: FastSLAM, walls) -> dict:
 
 
 def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_heading_deg=None, out=None,
-             calibration=None, progress=None, figures=True, title="") -> tuple[Controller, dict]:
+             calibration=None, progress=None, figures=True, title="", gyro=False) -> tuple[Controller, dict]:
     """One simulated run: SimCrawler in `scene` walking `route` (motion names, or an int K: K motions chosen by a
     Pilot from the true pose), FastSLAM live; writes the outputs to `out` (and route.json, the motions walked).
 
     unknown_heading_deg: the true start heading is off by a seeded uniform amount within ± this, and the SLAM
-    starts with that uniform prior (the report's real crawler never started at exactly 0°)."""
+    starts with that uniform prior (the report's real crawler never started at exactly 0°). gyro: each step's
+    prediction also gets the IMU's turn (Controller), as slam.experiment.run_experiment(gyro=True) does."""
     cal = calibration or default_calibration()
     nominal = tuple(float(v) for v in scene.start)
     uh = math.radians(unknown_heading_deg) if unknown_heading_deg else None
@@ -97,7 +98,7 @@ def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_h
         off = float(np.random.default_rng([int(seed), 7]).uniform(-uh, uh))
         crawler.true_pose = np.array(nominal) + np.array([0.0, 0.0, off])
     slam = make_slam(particles, cal, nominal, scene.walls, seed=seed, likelihood=likelihood, unknown_heading=uh)
-    ctl = Controller(crawler, slam, cal, truth=lambda: crawler.true_pose, walls=scene.walls)
+    ctl = Controller(crawler, slam, cal, truth=lambda: crawler.true_pose, walls=scene.walls, gyro=gyro)
     if isinstance(route, int):
         route = PilotRoute(Pilot(scene, cal, steps=route), route)
     t0 = time.monotonic()
@@ -215,7 +216,8 @@ def replay(log_path, particles=1000, seed=0, out=None, likelihood="sonar", calib
 TABLE_KEYS = ("final_error_m", "max_error_m", "mean_error_m", "map_quality")
 
 
-def seed_table(scene, route, particles, seeds, base_seed=0, heading_deg=10.0, progress=None) -> list[dict]:
+def seed_table(scene, route, particles, seeds, base_seed=0, heading_deg=10.0, progress=None,
+               gyro=False) -> list[dict]:
     """Median over `seeds` runs for: 1 particle (odometry), N sonar, N heuristic, and both with the start
     heading unknown by ±heading_deg. Returns one row per configuration."""
     configs = [(1, "sonar", None), (particles, "sonar", None), (particles, "heuristic", None),
@@ -225,7 +227,7 @@ def seed_table(scene, route, particles, seeds, base_seed=0, heading_deg=10.0, pr
     for n, lik, hd in configs:
         runs = []
         for s in range(base_seed, base_seed + seeds):
-            _, m = simulate(scene, route, n, s, lik, hd, out=None)
+            _, m = simulate(scene, route, n, s, lik, hd, out=None, gyro=gyro)
             runs.append(m)
             done += 1
             if progress:

@@ -180,8 +180,9 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         on_step(0, crawler, slam)
     for k, name in enumerate(route, 1):
         crawler.walk(name)
-        turn = crawler.measured_turn if gyro else None
-        slam.step(name, crawler.scan(samples), turn=turn, turn_sigma=crawler.gyro_sigma)
+        scan = crawler.scan(samples)
+        turn = crawler.imu().turn if gyro else None  # the firmware's sum, in its 0.01° steps, as Controller reads it
+        slam.step(name, scan, turn=turn, turn_sigma=crawler.gyro_sigma)
         true_poses.append(crawler.true_pose)
         est.append(slam.best_pose)
         est_mean.append(slam.mean_pose)
