@@ -241,3 +241,21 @@ def test_sim_with_the_gyro_from_the_command_line_and_a_firmware_without_it(tmp_p
     log.close()
     notes = [r["text"] for r in read_runlog(tmp_path / "old.jsonl") if r["type"] == "note"]
     assert sum("no gyro turn" in t for t in notes) == 2
+
+
+def test_replay_with_the_gyro_reproduces_a_gyro_run_and_refuses_a_log_without_it(tmp_path, capsys):
+    from isas_crawler.cli import main
+
+    gyro_out, plain_out = tmp_path / "gyro", tmp_path / "plain"
+    assert main(["sim", "--steps", "20", "--particles", "60", "--gyro", "--out", str(gyro_out)]) == 0
+    assert main(["replay", str(gyro_out / "run.jsonl"), "--particles", "60", "--gyro",
+                 "--out", str(tmp_path / "r1")]) == 0
+    a = json.loads((gyro_out / "metrics.json").read_text())
+    b = json.loads((tmp_path / "r1" / "metrics.json").read_text())
+    for k in ("steps", "final_error_m", "max_error_m", "mean_error_m", "map_quality"):
+        assert a[k] == pytest.approx(b[k]), k
+    assert b["gyro"] is True
+    assert main(["sim", "--steps", "5", "--particles", "20", "--out", str(plain_out)]) == 0
+    capsys.readouterr()
+    assert main(["replay", str(plain_out / "run.jsonl"), "--gyro", "--out", str(tmp_path / "r2")]) == 2
+    assert "recorded without --gyro" in capsys.readouterr().err

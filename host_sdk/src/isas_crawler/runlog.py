@@ -88,12 +88,17 @@ def steps(records) -> list[dict]:
     """Group a run's records into SLAM steps: the motions since the previous scan, then the scan.
 
     Returns [{"motion": name, "count": n, "motions": [[name, n], ...], "ranges": [4 values],
-    "true_pose": [...] | None}, ...]: "motion" and "count" are the last motion before the scan (n its profile steps
-    done), "motions" all of them in order; a scan before any motion is a step with motion None (the initial scan).
+    "true_pose": [...] | None[, "imu": reply]}, ...]: "motion" and "count" are the last motion before the scan
+    (n its profile steps done), "motions" all of them in order; a scan before any motion is a step with motion None
+    (the initial scan); "imu", when the log has one, is the last IMU reply between the scan and the next motion
+    (Controller(gyro=True) reads the gyro's turn there).
     """
     out, motions, true_pose = [], [], None
     for r in records:
-        if r["type"] == "motion":
+        if r["type"] == "reply" and r.get("line") == "IMU" and isinstance(r.get("reply"), dict) and out \
+                and not motions:
+            out[-1]["imu"] = r["reply"]
+        elif r["type"] == "motion":
             motions.append([r.get("name"), int(r.get("steps", r.get("done", 1)))])
         elif r["type"] == "pose" and r.get("kind") == "true":
             true_pose = r["pose"]

@@ -44,6 +44,7 @@ def register(subparsers):
     p.add_argument("--particles", type=int, default=1000, metavar="N", help="particles (default 1000)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the filter (default 0)")
     p.add_argument("--likelihood", choices=("sonar", "heuristic"), default="sonar")
+    p.add_argument("--gyro", action="store_true", help="predict with the IMU turns the log holds (a --gyro run)")
     p.add_argument("--out", metavar="DIR", default="out/replay", help="output directory (default out/replay)")
     p.set_defaults(func=main_replay)
 
@@ -165,7 +166,7 @@ def main_replay(args) -> int:
         return _fail("replay", f"no run log at {args.log}")
     try:
         _, m = replay(args.log, args.particles, args.seed, Path(args.out), args.likelihood,
-                      progress=Progress(1, "replay"))
+                      progress=Progress(1, "replay"), gyro=args.gyro)
     except (RunLogError, ReplayError, SceneError) as e:
         return _fail("replay", e)
     print(_summary_line("replay", m))

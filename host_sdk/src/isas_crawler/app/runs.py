@@ -13,7 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import CrawlerError
 from ..models import default_calibration
+from ..readings import ImuReading
 from ..runlog import RunLog, read_runlog, steps as runlog_steps
 from ..sim import Scene, SimCrawler, scene_from_dict
 from ..slam import FastSLAM, experiment
@@ -120,8 +122,8 @@ def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_h
 
 # ---- replay ------------------------------------------------------------------------------------------------
 
-class ReplayError(ValueError):
-    """A run log that cannot be replayed (no scans, unknown motions)."""
+class ReplayError(CrawlerError, ValueError):
+    """A run log that cannot be replayed (no scans, unknown motions), or a step it holds no IMU reply for."""
 
 
 class LogCrawler:
@@ -149,6 +151,10 @@ class LogCrawler:
     def has_truth(self) -> bool:
         return all(s["true_pose"] is not None for s in self._steps)
 
+    @property
+    def has_imu(self) -> bool:
+        return any(s.get("imu") is not None for s in self._steps[1:])
+
     def true_pose(self):
         """The recorded true pose of the step whose scan comes next (the controller asks just before scanning)."""
         return self._steps[min(self._i, len(self._steps) - 1)]["true_pose"]
@@ -163,6 +169,14 @@ class LogCrawler:
         step = self._steps[self._i]
         self._i += 1
         return step["ranges"]
+
+    def imu(self) -> ImuReading:
+        """The IMU reply recorded after the scan just played (the gyro's turn of its motion)."""
+        reply = self._steps[max(self._i - 1, 0)].get("imu")
+        if reply is None:
+            raise ReplayError(f"step {self._i - 1}: the run log has no IMU reply after this scan (recorded without "
+                              "--gyro?)")
+        return ImuReading.from_reply(reply)
 
     def _walk(self, name):
         nxt = self._steps[self._i]
@@ -191,14 +205,19 @@ def open_log(log_path, calibration=None):
     return crawler, scene, tuple(float(v) for v in start)
 
 
-def replay(log_path, particles=1000, seed=0, out=None, likelihood="sonar", calibration=None, progress=None):
-    """SLAM over a recorded run log; returns (controller, metrics) and writes the outputs to `out`."""
+def replay(log_path, particles=1000, seed=0, out=None, likelihood="sonar", calibration=None, progress=None,
+           gyro=False):
+    """SLAM over a recorded run log; returns (controller, metrics) and writes the outputs to `out`. gyro: predict
+    with the IMU replies the log holds after each scan (a run recorded with the gyro)."""
     cal = calibration or default_calibration()
     crawler, scene, start = open_log(log_path, cal)
+    if gyro and not crawler.has_imu:
+        raise ReplayError(f"{log_path}: no IMU replies after its scans to take the gyro's turn from (a run "
+                          "recorded without --gyro)")
     truth = crawler.true_pose if crawler.has_truth else None
     walls = scene.walls if scene else []
     slam = make_slam(particles, cal, tuple(start), walls, seed=seed, likelihood=likelihood)
-    ctl = Controller(crawler, slam, cal, truth=truth, walls=walls)
+    ctl = Controller(crawler, slam, cal, truth=truth, walls=walls, gyro=gyro)
     if progress:
         progress.total = max(len(crawler.motions), 1)
     t0 = time.monotonic()
