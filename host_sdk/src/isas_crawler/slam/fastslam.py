@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..models import CONTACT_STEP, GYRO_TURN_SIGMA
+from ..models import CONTACT_STEP, GYRO_TURN_SIGMA, wrap
 from . import kernels, reference
 from .beams import beam_array, range_array
 from .grid import GridSpec, from_tiles, ml_map, q_to_probability, zeros_maps
@@ -48,7 +48,7 @@ def condition_on_turn(mean, cov, turn, sigma):
     if s <= 0.0:  # a noise-free step and a perfect gyro: nothing to update
         return mean.copy(), cov.copy()
     k = cov[:, 2] / s
-    innovation = (turn - mean[2] + math.pi) % (2 * math.pi) - math.pi
+    innovation = float(wrap(turn - mean[2]))
     cov_post = cov - np.outer(k, cov[2, :])
     return mean + k * innovation, 0.5 * (cov_post + cov_post.T)
 
