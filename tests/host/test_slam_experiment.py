@@ -123,7 +123,8 @@ def test_accuracy_model_option_changes_one_field_and_refuses_bad_ones():
 
     m = accuracy.sensor_model(["cell_var=0.25", "temper=0.4"])
     assert (m.cell_var, m.temper, m.w_hit) == (0.25, 0.4, SensorModel().w_hit)
-    for bad in (["cellvar=1"], ["temper"], ["temper=x"], ["temper=2"]):
+    for bad in (["cellvar=1"], ["temper"], ["temper=x"], ["temper=2"], ["w_tentative=0"], ["w_tentative=1.5"],
+                ["l_confirmed=0"]):
         with pytest.raises(ValueError):
             accuracy.sensor_model(bad)
     with pytest.raises(SystemExit):
@@ -141,6 +142,25 @@ def test_particle_spread_is_the_nearest_particle_and_the_weighted_median():
     assert nearest == pytest.approx(0.01) and half == pytest.approx(0.05)
     m = run_experiment(particles=30, seed=2, route=["forward"] * 5).metrics
     assert 0 <= m["nearest_particle_max_error_m"] <= m["half_weight_max_error_m"]
+
+
+def test_belief_quantile_is_the_weight_nearer_the_mean_than_the_truth():
+    """The weighted mean is (0, -3.8 cm); three particles lie 3.9-4.8 cm from it (weight 0.8), one 16.2 cm. A truth
+    5 cm from the mean is beyond the three and inside the fourth: 0.8 of the weight is nearer the mean."""
+    from isas_crawler.slam.experiment import belief_quantile
+
+    f = make_filter(4, start=(0.0, 0.0, 0.0), seed=1)
+    f.poses[:] = [[0.01, 0.0, 0.0], [-0.01, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, -0.2, 0.0]]
+    f.log_weights[:] = np.log([0.3, 0.3, 0.2, 0.2])
+    mean = np.array([0.0, 0.2 * 0.01 - 0.2 * 0.2])  # (0, -0.038)
+    truth = (0.0, mean[1] + 0.05, 0.0)  # 5 cm above the mean: the far particle is 16.2 cm below it
+    d = np.hypot(f.poses[:, 0] - mean[0], f.poses[:, 1] - mean[1])
+    assert (d[:3] < 0.05).all() and d[3] > 0.05
+    assert belief_quantile(f, truth) == pytest.approx(0.8)
+    assert belief_quantile(f, (0.0, mean[1], 0.0)) == 0.0  # the truth at the mean: no weight is nearer
+    m = run_experiment(particles=30, seed=2, route=["forward"] * 5).metrics
+    assert 0.0 <= m["truth_beyond_belief_share"] <= 1.0
+    assert run_experiment(particles=1, seed=2, route=["forward"] * 2).metrics["truth_beyond_belief_share"] is None
 
 
 def test_experiment_with_the_gyro_keeps_the_true_path_and_the_heading():

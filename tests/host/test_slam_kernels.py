@@ -14,7 +14,7 @@ from isas_crawler.slam.fastslam import FastSLAM
 from isas_crawler.slam.grid import (LINE, GridSpec, from_tiles, map_bytes, q_to_probability, tile_flags, to_tiles,
                                     zeros_maps)
 from isas_crawler.slam.memory import prefetch, stream_copy
-from isas_crawler.slam.sensor_model import MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, SensorModel
+from isas_crawler.slam.sensor_model import MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, P_Q_CONFIRMED, SensorModel
 
 NOISE = NS(sigma0=0.003, k=0.01)
 
@@ -87,6 +87,41 @@ def test_beam_log_likelihood_prefers_the_true_range():
     no_echo = K.beam_update(to_tiles(grid), g.height, g.width, tw, pose, beam, math.nan, params, g.x0, g.y0, g.res,
                             prob, MODE_SONAR)[0]
     assert no_echo == pytest.approx(math.log(SensorModel().p_noecho_obstacle))
+
+
+def test_a_tentative_cell_before_a_confirmed_wall_mixes_the_two_expected_ranges():
+    """A weak cell (q below l_confirmed) at 0.3 m in front of a confirmed wall at 0.5 m: a reading of 0.5 m gets
+    w_tentative p(z | 0.3) + (1 - w_tentative) p(z | 0.5), so it stays likely; with w_tentative = 1 (the plain
+    nearest-cell model) it is as unlikely as a random reading. Once the cell is confirmed, the mixture is gone."""
+    g = GridSpec.around(0.0, 0.0, 2.0, 0.02)
+    rows, cols = np.indices(g.shape)
+    x, y = g.cell_to_world(rows, cols)
+    beam = sonar_beams(1)[0].copy()
+    beam[0:2] = 0.0
+    pose = np.zeros(3)
+    prob = q_to_probability()
+    q_sure = SensorModel().vector()[P_Q_CONFIRMED]
+
+    def ll(model, q_weak, z=0.5):
+        grid = np.zeros(g.shape, dtype=np.int8)
+        grid[(np.abs(x - 0.5) < 0.011) & (np.abs(y) < 0.3)] = 40
+        grid[(np.abs(x - 0.3) < 0.011) & (np.abs(y) < 0.011)] = q_weak
+        params = model.vector()
+        k = K.beam_update(to_tiles(grid), g.height, g.width, g.tiles[1], pose, beam, z, params, g.x0, g.y0, g.res,
+                          prob, MODE_SONAR)[0]
+        assert k == pytest.approx(R.beam_log_likelihood(grid, pose, beam, z, params, g.x0, g.y0, g.res), abs=1e-12)
+        return k
+
+    m = SensorModel(temper=1.0)
+    weak = ll(m, int(q_sure) - 1)
+    plain = ll(SensorModel(temper=1.0, w_tentative=1.0), int(q_sure) - 1)
+    sure = ll(m, int(q_sure))
+    wall = ll(m, 0)  # the wall alone
+    assert wall > plain + 3  # the weak cell at 0.3 m cannot explain a 0.5 m reading; the wall can
+    assert math.exp(weak) == pytest.approx(m.w_tentative * math.exp(plain) + (1 - m.w_tentative) *
+                                           math.exp(wall), rel=1e-9)
+    assert weak > plain + 3 and weak > sure + 3  # the plain model and a confirmed cell: the reading is unlikely
+    assert sure == pytest.approx(ll(SensorModel(temper=1.0, w_tentative=1.0), int(q_sure)), abs=1e-12)
 
 
 def test_cone_covers_exactly_the_reference_cells():

@@ -2,7 +2,8 @@
 
     python -m isas_crawler.slam.accuracy [--seeds 10] [--first-seed 0] [--jobs 1] [--particles 1,1000] [--gyro]
                                          [--model FIELD=VALUE ...] [--json FILE]
-    python -m isas_crawler.slam.accuracy --prior-maps [--seeds 10]   (localisation against mapping, 1,000 particles)
+    python -m isas_crawler.slam.accuracy --prior-maps [--seeds 10]   (localisation against mapping, 1,000 particles,
+                                                                       and whether the filter's belief is honest)
 
 The issue's figures are medians over seeds 0-9. A median of ten maxima moves by about a centimetre between two
 equally good filters, so a change to the filter is judged on held-out seeds first (`--first-seed 50 --seeds 100`).
@@ -107,16 +108,18 @@ def _prior_metrics(args):
     return run_experiment(particles=n, seed=s, prior_map=prior, model=model).metrics
 
 
-def run_prior_maps(seeds=10, particles=1000, progress=None, model=None, jobs=1):
+def run_prior_maps(seeds=10, particles=1000, progress=None, model=None, jobs=1, first_seed=0):
     """The experiment with the scene given to the filter beforehand (experiment.set_prior_map): how far the error
     comes from building the map rather than from locating the crawler in it. Rows: no prior, then PRIOR_MAPS."""
     progress = progress or (lambda m: print(m, file=sys.stderr, flush=True))
     rows = []
     for prior in (None,) + PRIOR_MAPS:
-        per_seed = _map(_prior_metrics, [(particles, s, prior, model) for s in range(seeds)], jobs)
-        row = {"prior_map": prior or "none (the real run)", "particles": particles, "seeds": seeds}
+        per_seed = _map(_prior_metrics, [(particles, s, prior, model)
+                                         for s in range(first_seed, first_seed + seeds)], jobs)
+        row = {"prior_map": prior or "none (the real run)", "particles": particles, "seeds": seeds,
+               "first_seed": first_seed}
         for c in ("final_error_m", "max_error_m", "mean_error_m", "mean_pose_max_error_m",
-                  "nearest_particle_max_error_m", "half_weight_max_error_m"):
+                  "nearest_particle_max_error_m", "half_weight_max_error_m", "truth_beyond_belief_share"):
             row[c] = float(np.median([m[c] for m in per_seed]))
         rows.append(row)
         progress(f"accuracy: prior map {row['prior_map']}: max {row['max_error_m'] * 100:.1f} cm")
@@ -125,12 +128,14 @@ def run_prior_maps(seeds=10, particles=1000, progress=None, model=None, jobs=1):
 
 def prior_table(rows) -> str:
     lines = ["| map given beforehand | final error (cm) | max error (cm) | mean error (cm) | max error, weighted mean "
-             "pose (cm) | max error of the nearest particle (cm) | max error within which half the weight lies (cm) |",
-             "|" + "---|" * 7]
+             "pose (cm) | max error of the nearest particle (cm) | max error within which half the weight lies (cm) | "
+             "steps with the truth beyond 90 % of the weight |",
+             "|" + "---|" * 8]
     for r in rows:
         lines.append(f"| {r['prior_map']} | {r['final_error_m'] * 100:.1f} | {r['max_error_m'] * 100:.1f} | "
                      f"{r['mean_error_m'] * 100:.1f} | {r['mean_pose_max_error_m'] * 100:.1f} | "
-                     f"{r['nearest_particle_max_error_m'] * 100:.1f} | {r['half_weight_max_error_m'] * 100:.1f} |")
+                     f"{r['nearest_particle_max_error_m'] * 100:.1f} | {r['half_weight_max_error_m'] * 100:.1f} | "
+                     f"{r['truth_beyond_belief_share'] * 100:.0f} % |")
     return "\n".join(lines)
 
 
@@ -173,7 +178,7 @@ def main(argv=None) -> int:
     if a.seeds < 1 or min(counts) < 1 or a.jobs < 1 or a.first_seed < 0:
         ap.error("--seeds, --jobs and particle counts must be >= 1, --first-seed >= 0")
     if a.prior_maps:
-        rows = run_prior_maps(a.seeds, model=model, jobs=a.jobs)
+        rows = run_prior_maps(a.seeds, model=model, jobs=a.jobs, first_seed=a.first_seed)
         print(prior_table(rows))
     else:
         rows = run(a.seeds, counts, a.heading_deg, first_seed=a.first_seed, jobs=a.jobs, model=model,

@@ -110,6 +110,19 @@ def particle_spread(slam: FastSLAM, true_pose) -> tuple[float, float]:
     return float(e[order[0]]), float(e[half])
 
 
+BELIEF_LEVEL = 0.9  # belief_quantile: a filter whose belief is honest has the truth outside this share 1 - 0.9 of the time
+
+
+def belief_quantile(slam: FastSLAM, true_pose) -> float:
+    """How much of the weight lies nearer the weighted mean position than the truth does. If the particle set is
+    an honest belief, this is uniform over steps and seeds (the truth is beyond BELIEF_LEVEL of the weight at 10 %
+    of the steps); an overconfident filter has the truth beyond nearly all of its particles most of the time."""
+    w = slam.weights / slam.weights.sum()
+    m = w @ slam.poses[:, :2]
+    d = np.hypot(slam.poses[:, 0] - m[0], slam.poses[:, 1] - m[1])
+    return float(w[d < math.hypot(true_pose[0] - m[0], true_pose[1] - m[1])].sum())
+
+
 def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), walls=None, seed=None,
                 likelihood: str = "sonar", unknown_heading: float | None = None, resolution: float = 0.02,
                 samples: int = SCAN_SAMPLES, average_noise: bool = True, model=None, best_by: str = "lineage",
@@ -177,6 +190,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     est = [slam.best_pose]
     est_mean = [slam.mean_pose]
     spread = [particle_spread(slam, crawler.true_pose)]
+    belief = [belief_quantile(slam, crawler.true_pose)]
     if on_step:
         on_step(0, crawler, slam)
     for k, name in enumerate(route, 1):
@@ -188,6 +202,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         est.append(slam.best_pose)
         est_mean.append(slam.mean_pose)
         spread.append(particle_spread(slam, crawler.true_pose))
+        belief.append(belief_quantile(slam, crawler.true_pose))
         if on_step:
             on_step(k, crawler, slam)
     spread = np.array(spread)
@@ -219,6 +234,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         "path_max_error_m": float(path_err.max()),
         "nearest_particle_max_error_m": float(spread[:, 0].max()),
         "half_weight_max_error_m": float(spread[:, 1].max()),
+        "truth_beyond_belief_share": float(np.mean(np.array(belief[1:]) > BELIEF_LEVEL)) if particles > 1 else None,
         "path_mean_error_m": float(path_err.mean()),
         "resamples": slam.n_resamples,
         "stopped_at_walls": slam.n_stopped,

@@ -18,7 +18,8 @@ from .memory import prefetch, stream_copy
 from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y
 from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CELL_VAR, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
-                           P_OCC_WIDTH, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_NEW, P_W_RAND, P_W_SHORT)
+                           P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_NEW, P_W_RAND,
+                           P_W_SHORT, P_W_TENTATIVE)
 
 _EPS_A = 1e-12
 SCAN_CHUNKS = 64  # scan_update splits the particles into this many chunks (a scratch each, any thread count)
@@ -334,7 +335,9 @@ def beam_update_into(cells, height, width, tw, pose, c, s, beam, z, params, x0, 
         return ll, 0.0, 0
     r_free2 = r_free * r_free if r_free > 0.0 else -1.0
     r_cap2 = r_cap * r_cap
-    z_min2 = math.inf
+    z_min2 = math.inf  # nearest cell with q > 0
+    z_sure2 = math.inf  # nearest confirmed cell, q >= q_sure
+    q_sure = int(params[P_Q_CONFIRMED])
     n_band = 0
     n_known = 0
     sq = 0.0
@@ -370,6 +373,8 @@ def beam_update_into(cells, height, width, tw, pose, c, s, beam, z, params, x0, 
                             if old > 0:
                                 dx = x0 + ((tj << TILE_SHIFT) + u + 0.5) * res - sx
                                 z_min2 = min(z_min2, dx * dx + dy2)
+                                if old >= q_sure:
+                                    z_sure2 = min(z_sure2, dx * dx + dy2)
                             cells[base + u * cc] = max(old + q_free, -q_max)
                     else:
                         for u in range(j & TILE_MASK, u1 + 1):
@@ -386,6 +391,8 @@ def beam_update_into(cells, height, width, tw, pose, c, s, beam, z, params, x0, 
             if r2 < r_free2:  # the bulk of the cone: free space, never in the band
                 if old > 0 and r2 < z_min2:
                     z_min2 = r2
+                if old >= q_sure and r2 < z_sure2:
+                    z_sure2 = r2
                 new = max(old + q_free, -q_max)
                 cells[c] = new
                 if heuristic:
@@ -397,6 +404,8 @@ def beam_update_into(cells, height, width, tw, pose, c, s, beam, z, params, x0, 
             if r2 <= r_ll2:
                 if old > 0 and r2 < z_min2:
                     z_min2 = r2
+                if old >= q_sure and r2 < z_sure2:
+                    z_sure2 = r2
                 if in_band:
                     n_band += 1
                     if old != 0:
@@ -412,8 +421,12 @@ def beam_update_into(cells, height, width, tw, pose, c, s, beam, z, params, x0, 
                 sq += d * d
                 n += 1
     if want_ll and not no_echo:
-        ll = params[P_TEMPER] * math.log(range_likelihood(z, math.sqrt(z_min2), n_band, n_known, sigma_e, b, r_max,
-                                                          params))
+        p = range_likelihood(z, math.sqrt(z_min2), n_band, n_known, sigma_e, b, r_max, params)
+        if z_sure2 > z_min2:  # the nearest is tentative: or the echo came from the nearest confirmed cell
+            w_t = params[P_W_TENTATIVE]
+            p = w_t * p + (1.0 - w_t) * range_likelihood(z, math.sqrt(z_sure2), n_band, n_known, sigma_e, b, r_max,
+                                                         params)
+        ll = params[P_TEMPER] * math.log(p)
     return ll, sq, n
 
 

@@ -11,7 +11,8 @@ import numpy as np
 from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y
 from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CELL_VAR, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
-                           P_OCC_WIDTH, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_NEW, P_W_RAND, P_W_SHORT)
+                           P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_NEW, P_W_RAND,
+                           P_W_SHORT, P_W_TENTATIVE)
 
 
 def wrap_angle(a):
@@ -65,9 +66,20 @@ def beam_log_likelihood(grid, pose, beam, z, params, x0, y0, res):
     mask, r2 = cone_mask(grid.shape, pose, beam, min(r_max, z + params[P_CAP_K] * sigma_e), x0, y0, res)
     occ = mask & (grid > 0)
     z_min = math.sqrt(r2[occ].min()) if occ.any() else math.inf
+    sure = mask & (grid >= params[P_Q_CONFIRMED])
+    z_sure = math.sqrt(r2[sure].min()) if sure.any() else math.inf
     band = mask & (r2 >= max(z - b, 0.0) ** 2) & (r2 <= (z + b) ** 2)
     n_band = int(band.sum())
     n_known = int((band & (grid != 0)).sum())
+    p = range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params)
+    if z_sure > z_min:  # the nearest occupied cell is tentative: or the echo came from the nearest confirmed one
+        w_t = params[P_W_TENTATIVE]
+        p = w_t * p + (1.0 - w_t) * range_likelihood(z, z_sure, n_band, n_known, sigma_e, b, r_max, params)
+    return params[P_TEMPER] * math.log(p)
+
+
+def range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params):
+    """p(z | z*): hit around z*, unexplored band, short return, random reading."""
     p = params[P_W_RAND] / r_max
     if z_min < math.inf:
         p += params[P_W_HIT] * math.exp(-0.5 * ((z - z_min) / sigma_e) ** 2) / (math.sqrt(2 * math.pi) * sigma_e)
@@ -77,7 +89,7 @@ def beam_log_likelihood(grid, pose, beam, z, params, x0, y0, res):
     if z < z_min:
         lam = params[P_LAMBDA_SHORT]
         p += params[P_W_SHORT] * lam * math.exp(-lam * z) / (1.0 - math.exp(-lam * z_min))
-    return params[P_TEMPER] * math.log(p)
+    return p
 
 
 def beam_map_update(grid, pose, beam, z, params, x0, y0, res, prob):

@@ -12,7 +12,7 @@ from .grid import Q_MAX, log_odds_to_q
 
 (P_Q_OCC, P_Q_FREE, P_Q_MAX, P_FREE_RANGE, P_NOECHO_FREE_RANGE, P_BAND_MIN, P_BAND_K, P_W_HIT, P_W_NEW,
  P_W_SHORT, P_W_RAND, P_P_NOECHO_OBSTACLE, P_P_NOECHO_CLEAR, P_LAMBDA_SHORT, P_CAP_K, P_TEMPER, P_OCC_WIDTH,
- P_CELL_VAR, P_COUNT) = range(19)
+ P_CELL_VAR, P_Q_CONFIRMED, P_W_TENTATIVE, P_COUNT) = range(21)
 
 MODE_SONAR, MODE_HEURISTIC, MODE_MAP_ONLY = 0, 1, 2
 LIKELIHOODS = {"sonar": MODE_SONAR, "heuristic": MODE_HEURISTIC}
@@ -32,6 +32,14 @@ class SensorModel:
       p = w_hit N(z; z*, sigma_e) + w_new u N(0; 0, sigma_e) [z < z* - b]
           + w_short lambda e^(-lambda z) / (1 - e^(-lambda z*)) [z < z*] + w_rand / R,  sigma_e^2 = sigma(z)^2 + cell_var res^2, u = share of unknown cells in the band at z,
       no echo: p_noecho_obstacle if some occupied cell lies in the cone, else p_noecho_clear.
+    Tentative cells: when the nearest occupied cell is below l_confirmed (one or two weak arc readings: a sonar
+    arc's "somewhere occupied" leaves such cells beside every wall, and free space has not carved them yet), the
+    echo came from it or, if it is an arc's artefact, from the nearest confirmed cell (q >= l_confirmed) beyond:
+      p = w_tentative p(z | z*) + (1 - w_tentative) p(z | z*_confirmed).
+    Without this, a tentative cell at a cone's edge makes a reading that passes it look impossible, and a turn
+    that sweeps the cone edges over such cells pulls the heading several degrees with confidence. w_tentative = 1
+    is the plain nearest-cell model. l_confirmed 0.4 and w_tentative 0.5 were chosen on held-out seeds 10-49
+    and confirmed on 50-149 (docs/slam.md).
     cell_var: z* is a cell centre, while the wall it stands for lies somewhere in that cell. One cell's offset,
     uniform over a cell, has variance res^2 / 12; z* is the nearest of the few occupied cells the cone holds at
     that range, and the nearest of k uniform offsets has variance k / ((k + 1)^2 (k + 2)) res^2: 0.0375 for k = 3.
@@ -56,6 +64,8 @@ class SensorModel:
     temper: float = 0.5
     occ_width: float = 0.03
     cell_var: float = 0.04
+    l_confirmed: float = 0.4
+    w_tentative: float = 0.5
 
     def __post_init__(self):
         if not (self.l_occ > 0 and self.l_free < 0):
@@ -69,6 +79,10 @@ class SensorModel:
             raise ValueError("temper must lie in (0, 1]")
         if self.occ_width <= 0:
             raise ValueError("occ_width must be > 0")
+        if not 0 < self.w_tentative <= 1:
+            raise ValueError("w_tentative must lie in (0, 1]")
+        if self.l_confirmed <= 0:
+            raise ValueError("l_confirmed must be > 0")
         if self.cell_var < 0:
             raise ValueError("cell_var must be >= 0")
         if self.band_min <= 0 or self.free_range < 0 or self.noecho_free_range < 0 or self.lambda_short <= 0:
@@ -94,6 +108,8 @@ class SensorModel:
         v[P_TEMPER] = self.temper
         v[P_OCC_WIDTH] = self.occ_width
         v[P_CELL_VAR] = self.cell_var
+        v[P_Q_CONFIRMED] = log_odds_to_q(self.l_confirmed)
+        v[P_W_TENTATIVE] = self.w_tentative
         return v
 
 
