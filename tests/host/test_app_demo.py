@@ -54,6 +54,28 @@ def test_demo_short_run_through_the_twin(tmp_path):
     assert sum(r["type"] == "scan" for r in recs) == 4
 
 
+def test_demo_with_the_gyro_reads_the_firmware_sum_of_the_twin_turns(tmp_path):
+    """--gyro: after each MOVE's scan the controller reads IMU; its yaw is the firmware's sum of the twin's gyro,
+    which is the true turn plus the gyro's noise (world.GYRO_NOISE, about 0.3 deg over a gait)."""
+    need_twin_parts()
+    route = tmp_path / "turns.route.json"
+    route.write_text(json.dumps({"name": "turns", "motions": ["turn_left", "forward", "turn_right"]}))
+    out = tmp_path / "demo"
+    r = subprocess.run([CRAWLER, "demo", "--route", str(route), "--particles", "100", "--gyro", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "with the gyro" in r.stdout and "the IMU's turn" in r.stdout
+    assert json.loads((out / "metrics.json").read_text())["gyro"] is True
+    steps = runlog_steps(read_runlog(out / "run.jsonl"))
+    assert [s["motion"] for s in steps] == [None, "turn_left", "forward", "turn_right"]
+    true = np.array([s["true_pose"] for s in steps])
+    for k in (1, 2, 3):
+        turn = np.degrees(np.remainder(true[k, 2] - true[k - 1, 2] + np.pi, 2 * np.pi) - np.pi)
+        measured = steps[k]["imu"]["yaw_cdeg"] / 100
+        assert abs(measured - turn) < 1.2 + 0.02 * abs(turn), (k, measured, turn)
+    assert abs(steps[1]["imu"]["yaw_cdeg"]) > 1000  # a turn of some 17 degrees, not a rate left at zero
+
+
 def test_demo_without_the_firmware_says_which_make_target(tmp_path):
     r = subprocess.run([CRAWLER, "demo", "--firmware", str(tmp_path / "none.elf"), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=60, cwd=tmp_path)

@@ -145,6 +145,29 @@ def test_escape_ends_shows_routes_and_writes_outputs(tmp_path):
     assert g.closed and g.target is None
 
 
+def test_gyro_option_gives_the_slam_the_imu_turn_after_each_motion(tmp_path):
+    """--gyro: the controller reads the IMU after each motion's scan, the run log holds those replies, and the
+    metrics say the run used the gyro; the IMU's turn is the simulated crawler's measured turn."""
+    g = new_logic(tmp_path, gyro=True)
+    g.on_button("Init Finish")
+    g.wait_idle(30)
+    g.on_key("left")
+    g.on_key("up")
+    g.on_key(" ")
+    g.wait_idle(30)
+    assert g.controller.gyro is True and g.snapshot.step == 2
+    g.on_key("escape")
+    g.wait_idle(30)
+    out = tmp_path / "out"
+    assert json.loads((out / "metrics.json").read_text())["gyro"] is True
+    steps = runlog_steps(read_runlog(out / "run.jsonl"))
+    assert [s["motion"] for s in steps] == [None, "turn_left", "forward"]
+    assert all("imu" in s for s in steps[1:])
+    true = np.array([s["true_pose"] for s in steps])
+    turn = np.degrees(true[1, 2] - true[0, 2])
+    assert abs(steps[1]["imu"]["yaw_cdeg"] / 100 - turn) < 1.5  # the gyro's 0.3 degrees, within 5 sigma
+
+
 def test_clear_after_init_empties_the_queue_and_editing_is_locked(tmp_path):
     g = new_logic(tmp_path)
     g.on_button("Init Finish")

@@ -92,12 +92,38 @@ def test_imu_registers_of_a_level_body():
 
 
 def test_turning_shows_on_the_gyro(scene):
+    """consume() keeps the body's true rotation and the frames' span: what the gyro segment is made of."""
     world = World(scene, rig=None, motion_noise=(0.0, 0.0))
     frames = gait.commanded_trace((0, 60, -60, 0, 100, 1))
     world.consume(pulses_of(frames))
     span = frames[-1][0] - frames[0][0]
     assert world.yaw_rate == pytest.approx(models.gait_displacement(frames)[2] / span, rel=0.05)
     assert world.yaw_rate != 0.0
+    assert world.turned == pytest.approx(world.true_pose[2] - scene.start[2], abs=1e-12) != 0.0
+    noisy = World(scene, rig=None, seed=3)
+    noisy.consume(pulses_of(frames))
+    assert noisy.turned == pytest.approx(noisy.true_pose[2] - scene.start[2], abs=1e-12)  # the true, noisy turn
+    assert noisy.turned != world.turned
+
+
+def test_gyro_segments_sum_to_the_turns_however_they_round_and_saturate():
+    """Each segment's raw rate is whole LSB; the rounding carries over, so the segments' sum is the turns' sum to
+    half an LSB of the last segment. A rate beyond the part's range saturates and the excess is lost, as on the
+    part: it does not leak into a later segment (a jump of the legs must not show up in the next turn)."""
+    from isas_crawler.twin.world import IMU_LSB_PER_DPS, gyro_segment
+
+    rng = np.random.default_rng(5)
+    turns, spans = rng.normal(0, 0.05, 200), rng.uniform(0.02, 0.3, 200)
+    residual, total = 0.0, 0.0
+    for turn, span in zip(turns, spans):
+        gz, us, residual = gyro_segment(turn, span, residual)
+        assert isinstance(gz, int) and -32768 <= gz <= 32767 and us == round(span * 1e6)
+        total += gz * us * 1e-6 / IMU_LSB_PER_DPS  # degrees the firmware would sum
+    assert abs(total - math.degrees(turns.sum())) <= 0.5 * us * 1e-6 / IMU_LSB_PER_DPS + 1e-9
+    gz, us, residual = gyro_segment(math.radians(90), 0.1)  # 900 °/s: beyond ±250 °/s
+    assert gz == 32767 and abs(residual) <= 0.5 * 0.1
+    assert gyro_segment(math.radians(-90), 0.1)[0] == -32768
+    assert gyro_segment(0.0, 0.5, residual)[0] == 0  # nothing of the lost excess comes later
 
 
 def test_a_wall_stops_the_twin_body_as_it_stops_the_simulated_crawler():

@@ -316,6 +316,21 @@ static int execute(int argc, char **argv)
 		} else {
 			ERR_SYNTAX("imu [AX AY AZ GX GY GZ TEMP]");
 		}
+	} else if (!strcmp(c, "gyro")) {
+		if (argc == 1) {
+			mpu_gyro_report(reply, sizeof reply);
+		} else if (argc == 2 && !strcmp(argv[1], "clear")) {
+			mpu_gyro_clear();
+			REPLY("ok gyro clear");
+		} else if (argc == 3) {
+			long long gz, us;
+			if (p_long(argv[1], -32768, 32767, &gz)) return ERR_RANGE("gyro rate -32768..32767"), 0;
+			if (p_long(argv[2], 1, 10000000, &us)) return ERR_RANGE("gyro duration 1..10000000 us"), 0;
+			if (mpu_gyro_push((int16_t)gz, (uint32_t)us)) return ERR_RANGE("gyro queue full (64 segments playing)"), 0;
+			mpu_gyro_report(reply, sizeof reply);
+		} else {
+			ERR_SYNTAX("gyro [GZ US | clear]");
+		}
 	} else if (!strcmp(c, "fault")) {
 		int *p;
 		if (argc == 1) {
@@ -390,7 +405,7 @@ static int execute(int argc, char **argv)
 		return 1;
 	} else {
 		REPLY("err syntax unknown command '%.32s' (ping time speed range ranges noise seed echo_delay sound "
-				"sonar mux imu fault servo stack eeprom eeprom_write reset cpu uart quit)", c);
+				"sonar mux imu gyro fault servo stack eeprom eeprom_write reset cpu uart quit)", c);
 	}
 	return 0;
 }

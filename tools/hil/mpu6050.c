@@ -1,6 +1,10 @@
 /* mpu6050.c: an MPU-6050 on the AVR's TWI at 0x68 (8-bit 0xD0/0xD1), the register behaviour that matters:
  * asleep at reset (PWR_MGMT_1 = 0x40), WHO_AM_I = 0x68, register pointer with auto-increment, big-endian data
- * registers 0x3B..0x48 that freeze while asleep, DEVICE_RESET. Faults: absent (no ACK), stuck (holds the bus). */
+ * registers 0x3B..0x48 that freeze while asleep, DEVICE_RESET. Faults: absent (no ACK), stuck (holds the bus).
+ * The gyro's z rate can also carry (rate, duration) segments that play from the moment they are pushed, in
+ * simulated time, and add up where they overlap (mpu_gyro_push): the twin's world knows a body rotation only after
+ * the servo frames that made it, so it hands each rotation over as a segment whose rate times duration is that
+ * rotation, and the firmware's sum of the rate sees all of it, late by the push only. */
 #include "rig.h"
 #include <avr_twi.h>
 #include <sim_cycle_timers.h>
@@ -28,6 +32,62 @@ int g_mpu_stuck_pending;
 static uint8_t ptr, sla;
 static uint32_t n_reads, n_writes, n_nacks;
 
+#define GYRO_SEGMENTS 64
+static struct { int16_t gz; uint64_t end_us; } gq[GYRO_SEGMENTS];
+static unsigned gq_len;
+static uint32_t gq_pushed;
+static int64_t gq_pushed_lsb_us;   /* sum of rate x duration over the segments pushed (LSB us) */
+static uint8_t gz_latch[2];
+static uint8_t last_read = 0xFF;
+
+/* The z rate at simulated time now: the value set with `imu` plus the rates of the segments playing, which
+ * overlap when one is pushed before the last has ended (a poll's rotation does not wait for the one before),
+ * clipped to the part's range. */
+static int16_t gyro_z_at(uint64_t now)
+{
+	int32_t z = (int16_t)(((uint16_t)live[12] << 8) | live[13]);
+	unsigned n = 0;
+	for (unsigned i = 0; i < gq_len; i++) {
+		if (gq[i].end_us <= now)
+			continue;                  /* played out */
+		z += gq[i].gz;
+		gq[n++] = gq[i];
+	}
+	gq_len = n;
+	return (int16_t)(z > 32767 ? 32767 : z < -32768 ? -32768 : z);
+}
+
+int mpu_gyro_push(int16_t gz, uint32_t duration_us)
+{
+	uint64_t now = clock_us();
+	gyro_z_at(now);                /* drop what has played */
+	if (gq_len == GYRO_SEGMENTS)
+		return -1;
+	gq[gq_len].gz = gz;
+	gq[gq_len].end_us = now + duration_us;
+	gq_len++;
+	gq_pushed++;
+	gq_pushed_lsb_us += (int64_t)gz * duration_us;
+	return 0;
+}
+
+void mpu_gyro_clear(void)
+{
+	gq_len = 0;
+}
+
+void mpu_gyro_report(char *buf, size_t n)
+{
+	uint64_t now = clock_us();
+	int16_t z = gyro_z_at(now);
+	uint64_t until = now;
+	for (unsigned i = 0; i < gq_len; i++)
+		if (gq[i].end_us > until)
+			until = gq[i].end_us;
+	snprintf(buf, n, "ok gyro playing=%u until_us=%llu pushed=%u pushed_lsb_us=%lld gz_now=%d", gq_len,
+			(unsigned long long)until, gq_pushed, (long long)gq_pushed_lsb_us, z);
+}
+
 static int asleep(void)
 {
 	return (reg[REG_PWR_MGMT_1] & PWR_SLEEP) != 0;
@@ -44,8 +104,21 @@ static void regs_reset(void)
 static uint8_t reg_read(uint8_t r)
 {
 	r &= 0x7F;
-	if (r >= REG_DATA && r <= REG_DATA_END)
-		return asleep() ? frozen[r - REG_DATA] : live[r - REG_DATA];
+	uint8_t prev = last_read;
+	last_read = r;
+	if (r >= REG_DATA && r <= REG_DATA_END) {
+		if (asleep())
+			return frozen[r - REG_DATA];
+		if (r == REG_DATA + 12 || (r == REG_DATA + 13 && prev != REG_DATA + 12)) {
+			/* GYRO_ZOUT: one sample for both bytes of a burst, as the part latches its data registers */
+			uint16_t z = (uint16_t)gyro_z_at(clock_us());
+			gz_latch[0] = (uint8_t)(z >> 8);
+			gz_latch[1] = (uint8_t)(z & 0xFF);
+		}
+		if (r == REG_DATA + 12 || r == REG_DATA + 13)
+			return gz_latch[r - REG_DATA - 12];
+		return live[r - REG_DATA];
+	}
 	return reg[r];
 }
 
@@ -59,8 +132,12 @@ static void reg_write(uint8_t r, uint8_t v)
 			regs_reset();           /* DEVICE_RESET: defaults, bit clears itself */
 			return;
 		}
-		if (!asleep() && (v & PWR_SLEEP))
+		if (!asleep() && (v & PWR_SLEEP)) {
 			memcpy(frozen, live, sizeof frozen);
+			uint16_t z = (uint16_t)gyro_z_at(clock_us());
+			frozen[12] = (uint8_t)(z >> 8);
+			frozen[13] = (uint8_t)(z & 0xFF);
+		}
 	}
 	reg[r] = v;
 }

@@ -81,6 +81,9 @@ void mpu_init(avr_t *avr);
 void mpu_reset(void);
 void mpu_set_raw(const int16_t v[7]);
 void mpu_report(char *buf, size_t n);
+int mpu_gyro_push(int16_t gz, uint32_t duration_us);   /* 0 ok, -1 queue full */
+void mpu_gyro_clear(void);
+void mpu_gyro_report(char *buf, size_t n);
 void mpu_after_run(void);             /* applies the stuck fault outside the TWI callback */
 extern int g_fault_imu_absent, g_fault_imu_stuck;
 extern int g_mpu_stuck_pending;      /* set by the part, cleared by mpu_after_run() */

@@ -290,6 +290,7 @@ def wrap(theta):
 # of the gait's own heading spread. The firmware sums the z rate over a MOVE (IMU's yaw_cdeg, Crawler.imu().turn);
 # SimCrawler.measured_turn simulates that sum.
 GYRO_TURN_SIGMA = math.radians(0.3)
+GYRO_STREAM = 11  # the gyro's noise: random stream [seed, GYRO_STREAM], apart from the world's motion draws
 
 BODY_RADIUS = 0.07  # metres: the body as a disc; the front and back sonars (x = +-0.07 m) sit on its edge
 CONTACT_STEP = 0.002  # metres: a step's translation is checked this finely against walls (far below BODY_RADIUS)

@@ -18,13 +18,12 @@ import numpy as np
 from .errors import ArgumentError, argument_error
 from .gait import commanded_trace, rest_us
 from .jsonfile import read_json
-from .models import (BODY_RADIUS, CONTACT_STEP, GYRO_TURN_SIGMA, REPO_ROOT, Beam, Calibration, compose, cov_sqrt,
-                     gait_displacement)
+from .models import (BODY_RADIUS, CONTACT_STEP, GYRO_STREAM, GYRO_TURN_SIGMA, REPO_ROOT, Beam, Calibration,
+                     compose, cov_sqrt, gait_displacement)
 from .protocol import Command, decode_reply, error_reply, format_reply, parse_line
 from .robot import BaseCrawler
 
 SCENES_DIR = REPO_ROOT / "scenes"
-GYRO_STREAM = 11  # SimCrawler's gyro noise: random stream [seed, GYRO_STREAM], apart from the world's
 
 
 def default_scene_path() -> Path:

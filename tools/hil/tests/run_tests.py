@@ -54,6 +54,8 @@ class Control(unittest.TestCase):
                                 ("range 0 12x", "range"), ("range 0", "syntax"), ("noise 0 -2", "range"),
                                 ("imu 1 2 3", "syntax"), ("imu 1 2 3 4 5 6 40000", "range"),
                                 ("fault nosuch on", "range"), ("fault imu_stuck maybe", "range"),
+                                ("gyro 1 0", "range"), ("gyro 40000 10", "range"), ("gyro x", "syntax"),
+                                ("gyro 1 2 3", "syntax"),
                                 ("speed -1", "range"), ("eeprom 1024", "range"), ("eeprom_write 0 abc", "range"),
                                 ("servo trace since x", "range"), ("seed -5", "range"), ("", "syntax")]:
                 rep = r.raw(bad)
@@ -254,6 +256,39 @@ class Imu(unittest.TestCase):
             self.assertTrue(r.ask("i").startswith("imu timeout"))
             r.cmd("fault imu_stuck off")
             self.assertTrue(r.ask("i").startswith("imu who=68 pwr=01 "))   # the bus recovers
+
+    def test_gyro_segments_play_in_simulated_time(self):
+        """`gyro GZ US` plays a z rate for US of simulated time from the moment it is pushed, on top of the value
+        `imu` set; segments that overlap add up. Both bytes of GYRO_ZOUT come from one sample."""
+        with start("probe") as r:
+            r.pty_line()
+            r.cmd("imu 0 0 16384 0 0 3 0")
+            r.ask("i")                                     # wakes the part
+            gz = lambda: r.ask("i").split("data=")[1][24:28]
+            self.assertEqual(gz(), "0003")
+            f = r.fields(r.cmd("gyro 1000 300000"))
+            self.assertEqual((f["playing"], f["gz_now"]), ("1", "1003"))
+            end1 = int(f["until_us"])
+            f = r.fields(r.cmd("gyro -2 600000"))
+            self.assertEqual((f["playing"], f["pushed_lsb_us"]), ("2", str(1000 * 300000 - 2 * 600000)))
+            self.assertEqual(f["gz_now"], "1001")          # both at once
+            end2 = int(f["until_us"])
+            self.assertGreater(end2, end1)
+            self.assertEqual(gz(), "03e9")
+            while int(r.fields(r.cmd("time"))["t_us"]) <= end1:
+                time.sleep(0.01)
+            self.assertEqual(gz(), "0001")                 # the first has played: 3 - 2
+            while int(r.fields(r.cmd("time"))["t_us"]) <= end2:
+                time.sleep(0.01)
+            self.assertEqual(gz(), "0003")                 # played out: the value of `imu` again
+            self.assertEqual(r.fields(r.cmd("gyro"))["playing"], "0")
+            r.cmd("gyro 32767 5000000")
+            self.assertEqual(gz(), "7fff")                 # the sum clips at the part's range
+            self.assertEqual(r.cmd("gyro clear"), "ok gyro clear")
+            self.assertEqual(gz(), "0003")
+            for _ in range(64):
+                r.cmd("gyro 1 1000000")
+            self.assertTrue(r.raw("gyro 1 1000000").startswith("err range gyro queue full"))
 
 
 class Servo(unittest.TestCase):

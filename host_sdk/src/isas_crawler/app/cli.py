@@ -63,6 +63,9 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=0, metavar="S")
     p.add_argument("--firmware", metavar="ELF", help="firmware ELF (default .pio/build/yun_debian/firmware.elf)")
     p.add_argument("--rig", metavar="BIN", help="hil rig binary (default build/hil/crawler-rig)")
+    p.add_argument("--gyro", action="store_true",
+                   help="FastSLAM also predicts with the IMU's turn after each MOVE (the firmware's sum of the "
+                        "twin's gyro; not the report's experiment)")
     p.set_defaults(func=main_demo)
 
     p = subparsers.add_parser(
@@ -86,6 +89,9 @@ def register(subparsers):
                                                    "(Init Finish starts it)")
     p.add_argument("--script", metavar="TOKENS",
                    help="drive the window by tokens (see docs/gui.md), e.g. 'init up up left space esc'")
+    p.add_argument("--gyro", action="store_true",
+                   help="FastSLAM also predicts with the IMU's turn after each MOVE (sim, twin, a robot, or a "
+                        "--replay log recorded with it)")
     p.set_defaults(func=main_gui)
 
 
@@ -217,4 +223,4 @@ def main_gui(args) -> int:
                             "`crawler sim` is the headless way")
     return run_window(script=args.script, target=target, scene=scene, particles=args.particles, seed=args.seed,
                       out=args.out, map_file=args.map_file, password=args.password, firmware=args.firmware,
-                      speed=args.speed, replay=args.replay)
+                      speed=args.speed, replay=args.replay, gyro=args.gyro)

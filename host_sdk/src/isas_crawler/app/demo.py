@@ -30,9 +30,10 @@ def default_route_path(scene_path) -> Path:
 
 
 def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, steps=None, speed=DEFAULT_SPEED,
-             seed=0, firmware=None, rig=None, say=None, progress_stream=None) -> dict:
+             seed=0, firmware=None, rig=None, say=None, progress_stream=None, gyro=False) -> dict:
     """Run the demo; returns the metrics (with the files written). Raises targets.TargetError if the twin
-    cannot start."""
+    cannot start. gyro: each step's prediction also gets the IMU's turn, the firmware's sum of the twin's gyro
+    (Controller(gyro=True))."""
     say = say or (lambda text: print(f"demo: {text}", flush=True))
     t_start = time.monotonic()
     cal = default_calibration()
@@ -49,16 +50,16 @@ def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, 
     out.mkdir(parents=True, exist_ok=True)
     log = RunLog(out / runs.RUN_LOG)
     log.write("start", target="twin", scene=scene.to_dict(), seed=seed, particles=particles, source="demo",
-              firmware=str(elf), speed=speed)
+              firmware=str(elf), speed=speed, gyro=bool(gyro))
     t0 = time.monotonic()
     target = targets.open_twin(scene, seed, speed, elf, rig_bin, cal, log=log)
     try:
         twin_s = time.monotonic() - t0
         say(f"twin up in {twin_s:.1f} s; REST at {target.twin.url}/arduino/")
         slam = runs.make_slam(particles, cal, scene.start, scene.walls, seed=int(seed))
-        ctl = Controller(target.crawler, slam, cal, truth=target.truth, walls=scene.walls)
+        ctl = Controller(target.crawler, slam, cal, truth=target.truth, walls=scene.walls, gyro=gyro)
         say(f"walking {len(names)} motions over REST; after each: scan (4 sonars × 10 readings), "
-            f"FastSLAM step with {particles} particles")
+            + ("the IMU's turn, " if gyro else "") + f"FastSLAM step with {particles} particles")
         progress = Progress(len(names), "demo", stream=progress_stream)
         t1 = time.monotonic()
         ctl.start()
@@ -99,7 +100,8 @@ def summary(metrics) -> str:
     f = metrics["files"]
     mq = metrics.get("map_quality")
     return "\n".join([
-        f"demo done: {metrics['steps']} steps through the firmware in the twin, {metrics['particles']} particles",
+        f"demo done: {metrics['steps']} steps through the firmware in the twin, {metrics['particles']} particles"
+        + (", with the gyro" if metrics.get("gyro") else ""),
         f"  position error: final {cm(metrics['final_error_m'])}, max {cm(metrics['max_error_m'])}, "
         f"mean {cm(metrics['mean_error_m'])}" + (f"; map cells right {100 * mq:.1f} %" if mq is not None else ""),
         f"  time: {metrics['total_s']:.0f} s (twin start {metrics['twin_start_s']:.1f} s, "
@@ -112,7 +114,7 @@ def summary(metrics) -> str:
 def main_demo(args) -> int:
     try:
         metrics = run_demo(args.out, args.scene, args.route, args.particles, args.steps, args.speed, args.seed,
-                           args.firmware, args.rig)
+                           args.firmware, args.rig, gyro=args.gyro)
     except targets.TargetError as e:
         print(f"crawler demo: {e}", file=sys.stderr)
         return 1

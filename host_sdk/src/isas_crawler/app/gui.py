@@ -49,10 +49,11 @@ class GuiLogic:
 
     def __init__(self, figure, target="sim", scene=None, particles=300, seed=0, out="out/gui",
                  map_file="scene.json", password=None, firmware=None, rig=None, speed=1.0, calibration=None,
-                 widgets=True, replay=None):
+                 widgets=True, replay=None, gyro=False):
         self.fig = figure
         self.target_name = target
         self.replay_log = replay  # a run log: Init Finish replays it instead of driving a target
+        self.gyro = bool(gyro)  # the controller predicts with the IMU's turn after each MOVE
         self.particles = int(particles)
         self.seed = int(seed)
         self.out = Path(out)
@@ -291,7 +292,7 @@ class GuiLogic:
         slam = runs.make_slam(self.particles, self.calibration, start, self.walls if t.truth else None,
                               seed=self.seed)
         self.controller = Controller(t.crawler, slam, self.calibration, truth=t.truth,
-                                     walls=self.walls if t.truth else None)
+                                     walls=self.walls if t.truth else None, gyro=self.gyro)
         self.controller.start()
         if t.kind == "replay":
             # the recorded motions are the queue: they run at once, step by step, as they did live

@@ -222,6 +222,16 @@ class Rig:
     def imu_state(self):
         return self.command("imu").values
 
+    def push_gyro(self, gz, duration_us):
+        """Play a z rate (raw LSB) for duration_us of simulated time from now, on top of what plays (rig.md)."""
+        return self.command(f"gyro {int(gz)} {int(duration_us)}").values
+
+    def clear_gyro(self):
+        self.command("gyro clear")
+
+    def gyro_state(self):
+        return self.command("gyro").values
+
     def fault(self, name, on=True):
         self.command(f"fault {name} {'on' if on else 'off'}")
 

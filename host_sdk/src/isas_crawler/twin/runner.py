@@ -121,9 +121,10 @@ class Twin:
             raise TwinError(str(exc)) from None
         self.rig.set_noise(self.sonar_noise_mm)
         self.pty = self.rig.pty
-        from .world import World, DEFAULT_MOTION_NOISE
+        from .world import World, DEFAULT_MOTION_NOISE, poll_period
         noise = DEFAULT_MOTION_NOISE if self.motion_noise is None else self.motion_noise
-        self.world = World(scene, self.rig, seed=self.seed, motion_noise=noise).start()
+        self.world = World(scene, self.rig, seed=self.seed, motion_noise=noise,
+                           poll_s=poll_period(self.speed)).start()
         self._fd = os.open(self.pty, os.O_RDWR | os.O_NOCTTY)
         self.bridge_port = free_port()
         port_map = {BRIDGE_PORT: self.bridge_port}

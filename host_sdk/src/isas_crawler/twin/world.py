@@ -5,7 +5,13 @@ Motion comes from what the pins did (architecture.md): the servo pulses the rig 
 true pose, plus seeded random-walk noise drawn per frame, so a seed gives the same path however the polls fell.
 Whenever the pose changes, the four ranges for it (the SDK's cone casting, sim.cast_cone) go to the rig. Pulses
 flagged unpowered (fault servo_unpowered) move no leg.
-The IMU sees what a level body would: gravity on +z, the yaw rate of the last body step on the gyro's z axis.
+The IMU sees what a level body would: gravity on +z, and on the gyro's z axis the body's rotation. The world
+knows a rotation only once it has consumed the frames that made it, a poll after the fact, so it hands each poll's
+rotation to the rig as a segment of z rate (rig `gyro GZ US`) that lasts as long as those frames did and whose
+rate times duration is that rotation (plus the gyro's noise, rounding carried over to the next segment): the rig
+plays each from the moment it arrives, in simulated time, adding up those that overlap, and the firmware's sum
+over a MOVE and its settling sees the whole turn, a poll late. The world polls every POLL_SIM_S of simulated time
+(poll_period), so the lag stays under the firmware's 300 ms of settling however fast the twin runs.
 The body is a disc (sim.BODY_RADIUS): a wall stops its translation at contact, as in SimCrawler (one rule, in
 sim.move_with_contact); `contacts` counts the body steps a wall stopped.
 """
@@ -22,6 +28,18 @@ from .. import models
 log = logging.getLogger("isas_crawler.twin.world")
 
 POLL_S = 0.05
+# The gyro's segments play a poll late, and the firmware sums the rate for 300 ms past a gait (IMU_YAW_SETTLE_MS):
+# the last segment must be pushed and played by then, so a twin faster than real time polls more often in wall time.
+POLL_SIM_S = 0.05       # simulated seconds between two polls
+POLL_MIN_S = 0.005      # wall seconds: the fastest the world polls (and a free-running rig's period)
+# A segment lasts as long as its frames did, but no longer than this: frames after a gap in the pulses (a reset, a
+# halted CPU) span the gap, and their rotation must not play out over seconds of later time.
+GYRO_SEGMENT_MAX_S = 0.25
+
+
+def poll_period(speed) -> float:
+    """Wall seconds between polls for a rig at `speed` (simulated/wall; 0 = free-running): POLL_SIM_S of its time."""
+    return max(POLL_MIN_S, POLL_SIM_S / speed) if speed and speed > 0 else POLL_MIN_S
 # A servo does not follow pulse changes inside its dead band (hobby servos: 1-8 µs); the firmware's edges jitter by
 # ±1 µs, which must not walk the crawler.
 SERVO_DEADBAND_US = 2
@@ -32,6 +50,21 @@ DEFAULT_MOTION_NOISE = (1e-4, 2e-3)       # (m, rad): 3 mm over a 9 cm step, 1.4
 IMU_LSB_PER_G = 16384
 IMU_LSB_PER_DPS = 131.0
 IMU_TEMP_C = 25.0
+# The gyro's noise as a random walk of the summed rate: the SDK's spread of a movement's measured turn
+# (models.GYRO_TURN_SIGMA, an assumed figure) over a gait of about 4 s; drawn from a stream of its own.
+GYRO_NOISE = models.GYRO_TURN_SIGMA / math.sqrt(4.0)  # rad/√s
+
+
+def gyro_segment(turn, span_s, residual=0.0):
+    """(raw z rate, duration µs, residual) of a segment whose rate times duration is `turn` rad over span_s.
+
+    The raw rate is rounded to whole LSB (131 per °/s); what the rounding leaves out is returned as `residual`
+    (LSB·s) to carry into the next segment, so a sum of segments stays exact. A rate beyond the part's ±250 °/s
+    saturates, and the excess is lost, as it is on the part."""
+    us = max(1, int(round(span_s * 1e6)))
+    want = math.degrees(turn) * IMU_LSB_PER_DPS + residual  # LSB·s
+    rounded = int(round(want / (us * 1e-6)))
+    return max(-32768, min(32767, rounded)), us, want - rounded * us * 1e-6
 
 
 def imu_raw(yaw_rate=0.0, temp_c=IMU_TEMP_C):
@@ -74,7 +107,7 @@ class World:
     """Scene + true pose; `step()` consumes new servo pulses, `start()` does so every POLL_S in a thread."""
 
     def __init__(self, scene, rig, seed=0, calibration=None, motion_noise=DEFAULT_MOTION_NOISE, poll_s=POLL_S,
-                 body_radius=None):
+                 body_radius=None, gyro_noise=GYRO_NOISE):
         from .. import sim       # NOTE: late, so the bridge daemon's process never loads the SDK's sim
         self._sim = sim
         self.scene = scene
@@ -96,6 +129,11 @@ class World:
         self._imu = None                       # raw IMU values last given to the rig
         self.imu_held = False                  # True while values set by hold_imu() stand
         self.yaw_rate = 0.0                    # rad/s over the last body step
+        self.gyro_noise = float(gyro_noise)    # rad/√s
+        self._gyro_rng = np.random.default_rng([int(seed), models.GYRO_STREAM] if seed is not None else None)
+        self._gyro_residual = 0.0              # LSB·s left over by the segments' rounding
+        self.turned = 0.0                      # rad: the true rotation of the last consume()
+        self.turn_span_s = 0.0                 # its frames' simulated duration
         self._lock = threading.RLock()
         self._step_lock = threading.Lock()     # step() runs from the world's thread and from the REST front
         self._stop = threading.Event()
@@ -128,6 +166,7 @@ class World:
     # --- motion from servo pulses
     def consume(self, pulses):
         """Move the true pose by decoded pulses (in any order, later than those before); the body step."""
+        self.turned, self.turn_span_s = 0.0, 0.0
         frames = self._builder.add(pulses)
         if self._last_frame is not None:
             frames.insert(0, self._last_frame)
@@ -140,6 +179,7 @@ class World:
         dx, dy, dth = models.compose_steps(steps)
         span_s = frames[-1][0] - frames[0][0]
         self.yaw_rate = dth / span_s if span_s > 0 else 0.0
+        self.turn_span_s = span_s
         if len(steps) == 0:
             return (0.0, 0.0, 0.0)
         k_trans, k_rot = self.motion_noise
@@ -150,6 +190,7 @@ class World:
                     [math.sqrt(k_trans * dist), math.sqrt(k_trans * dist), math.sqrt(k_rot * abs(step[2]))])
                 self._pose, hit = self._sim.move_with_contact(self._segments, self._pose, noisy, self.body_radius)
                 self.contacts += hit
+                self.turned += float(noisy[2])  # a wall stops the translation only: the body turns in full
             self.route.append(self.true_pose)
         return (dx, dy, dth)
 
@@ -173,9 +214,18 @@ class World:
         if moved != (0.0, 0.0, 0.0):
             self.push_ranges()
         with self._lock:                       # hold_imu() must not be overwritten between check and push
-            if not self.imu_held:
-                self.push_imu(self.yaw_rate if moved[2] else 0.0)
+            if not self.imu_held:  # while held, the body's rotation is not the gyro's: nothing is pushed
+                self.push_imu()
+                if self.turn_span_s > 0 and (self.turned != 0.0 or self.gyro_noise > 0):
+                    self.push_gyro(self.turned, self.turn_span_s)  # at rest too: the gyro's noise never rests
         return moved
+
+    def push_gyro(self, turn, span_s):
+        """Give the rig a z-rate segment of span_s whose sum is the rotation `turn` (rad) plus the gyro's noise."""
+        measured = turn + self.gyro_noise * math.sqrt(span_s) * float(self._gyro_rng.standard_normal())
+        gz, us, self._gyro_residual = gyro_segment(measured, min(span_s, GYRO_SEGMENT_MAX_S), self._gyro_residual)
+        self.rig.push_gyro(gz, us)
+        return gz, us
 
     def push_imu(self, yaw_rate=0.0, force=False):
         """Give the rig the IMU registers for the body's state, when they change."""
@@ -186,9 +236,11 @@ class World:
         return raw
 
     def hold_imu(self, ax, ay, az, gx, gy, gz, temp):
-        """Set raw IMU registers by hand and keep them (the body's motion no longer updates them)."""
+        """Set raw IMU registers by hand and keep them (the body's motion no longer updates them; the gyro segments
+        still playing are dropped, so the held z rate is what the part shows)."""
         with self._lock:
             self.imu_held = True
+            self.rig.clear_gyro()
             self.rig.set_imu(ax, ay, az, gx, gy, gz, temp)
             self._imu = (ax, ay, az, gx, gy, gz, temp)
 
