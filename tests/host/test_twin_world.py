@@ -97,8 +97,7 @@ def test_turning_shows_on_the_gyro(scene):
     frames = gait.commanded_trace((0, 60, -60, 0, 100, 1))
     world.consume(pulses_of(frames))
     span = frames[-1][0] - frames[0][0]
-    assert world.yaw_rate == pytest.approx(models.gait_displacement(frames)[2] / span, rel=0.05)
-    assert world.yaw_rate != 0.0
+    assert world.turned / world.turn_span_s == pytest.approx(models.gait_displacement(frames)[2] / span, rel=0.05)
     assert world.turned == pytest.approx(world.true_pose[2] - scene.start[2], abs=1e-12) != 0.0
     noisy = World(scene, rig=None, seed=3)
     noisy.consume(pulses_of(frames))

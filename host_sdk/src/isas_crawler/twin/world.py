@@ -35,11 +35,6 @@ POLL_MIN_S = 0.005      # wall seconds: the fastest the world polls (and a free-
 # A segment lasts as long as its frames did, but no longer than this: frames after a gap in the pulses (a reset, a
 # halted CPU) span the gap, and their rotation must not play out over seconds of later time.
 GYRO_SEGMENT_MAX_S = 0.25
-
-
-def poll_period(speed) -> float:
-    """Wall seconds between polls for a rig at `speed` (simulated/wall; 0 = free-running): POLL_SIM_S of its time."""
-    return max(POLL_MIN_S, POLL_SIM_S / speed) if speed and speed > 0 else POLL_MIN_S
 # A servo does not follow pulse changes inside its dead band (hobby servos: 1-8 µs); the firmware's edges jitter by
 # ±1 µs, which must not walk the crawler.
 SERVO_DEADBAND_US = 2
@@ -53,6 +48,11 @@ IMU_TEMP_C = 25.0
 # The gyro's noise as a random walk of the summed rate: the SDK's spread of a movement's measured turn
 # (models.GYRO_TURN_SIGMA, an assumed figure) over a gait of about 4 s; drawn from a stream of its own.
 GYRO_NOISE = models.GYRO_TURN_SIGMA / math.sqrt(4.0)  # rad/√s
+
+
+def poll_period(speed) -> float:
+    """Wall seconds between polls for a rig at `speed` (simulated/wall; 0 = free-running): POLL_SIM_S of its time."""
+    return max(POLL_MIN_S, POLL_SIM_S / speed) if speed and speed > 0 else POLL_MIN_S
 
 
 def gyro_segment(turn, span_s, residual=0.0):
@@ -128,7 +128,6 @@ class World:
         self._last_frame = None
         self._imu = None                       # raw IMU values last given to the rig
         self.imu_held = False                  # True while values set by hold_imu() stand
-        self.yaw_rate = 0.0                    # rad/s over the last body step
         self.gyro_noise = float(gyro_noise)    # rad/√s
         self._gyro_rng = np.random.default_rng([int(seed), models.GYRO_STREAM] if seed is not None else None)
         self._gyro_residual = 0.0              # LSB·s left over by the segments' rounding
@@ -178,7 +177,6 @@ class World:
         steps = models.gait_increments(frames, self.calibration)
         dx, dy, dth = models.compose_steps(steps)
         span_s = frames[-1][0] - frames[0][0]
-        self.yaw_rate = dth / span_s if span_s > 0 else 0.0
         self.turn_span_s = span_s
         if len(steps) == 0:
             return (0.0, 0.0, 0.0)
@@ -227,9 +225,10 @@ class World:
         self.rig.push_gyro(gz, us)
         return gz, us
 
-    def push_imu(self, yaw_rate=0.0, force=False):
-        """Give the rig the IMU registers for the body's state, when they change."""
-        raw = imu_raw(yaw_rate)
+    def push_imu(self, force=False):
+        """Give the rig the IMU registers of the body at rest, when they differ from what the rig has (its z rate
+        comes from the gyro segments)."""
+        raw = imu_raw()
         if force or raw != self._imu:
             self.rig.set_imu(*raw)
             self._imu = raw
@@ -248,7 +247,7 @@ class World:
         """Back to the IMU values of the body's state."""
         with self._lock:
             self.imu_held = False
-            self.push_imu(0.0, force=True)
+            self.push_imu(force=True)
 
     # --- thread
     def start(self):
