@@ -105,6 +105,17 @@ def test_turning_shows_on_the_gyro(scene):
     assert noisy.turned != world.turned
 
 
+def test_a_late_gyro_segment_plays_faster_to_end_within_the_lag():
+    """Frames that ended long ago play shorter (the rotation's sum is the same, its rate higher), so a busy host's
+    late poll does not push the turn past the firmware's settling; never under two 10 ms samples."""
+    from isas_crawler.twin.world import GYRO_LAG_S, GYRO_SEGMENT_MIN_S, gyro_duration
+
+    assert gyro_duration(0.05, 0.0) == 0.05  # in time: as long as the frames lasted
+    assert gyro_duration(0.05, GYRO_LAG_S - 0.03) == pytest.approx(0.03)  # late: ends GYRO_LAG_S after the frames
+    assert gyro_duration(0.05, 1.0) == GYRO_SEGMENT_MIN_S  # very late: as short as the firmware can still see
+    assert gyro_duration(5.0, 0.0) == GYRO_LAG_S  # frames across a gap in the pulses do not play for seconds
+
+
 def test_gyro_segments_sum_to_the_turns_however_they_round_and_saturate():
     """Each segment's raw rate is whole LSB; the rounding carries over, so the segments' sum is the turns' sum to
     half an LSB of the last segment. A rate beyond the part's range saturates and the excess is lost, as on the

@@ -32,9 +32,12 @@ POLL_S = 0.05
 # the last segment must be pushed and played by then, so a twin faster than real time polls more often in wall time.
 POLL_SIM_S = 0.05       # simulated seconds between two polls
 POLL_MIN_S = 0.005      # wall seconds: the fastest the world polls (and a free-running rig's period)
-# A segment lasts as long as its frames did, but no longer than this: frames after a gap in the pulses (a reset, a
-# halted CPU) span the gap, and their rotation must not play out over seconds of later time.
-GYRO_SEGMENT_MAX_S = 0.25
+# A segment lasts as long as its frames did, but ends at most GYRO_LAG_S of simulated time after its last frame: a
+# poll that came late (a busy host) plays its rotation faster, down to GYRO_SEGMENT_MIN_S (two of the firmware's
+# 10 ms samples), instead of letting it run past the firmware's 300 ms of settling after a gait; and frames after a
+# gap in the pulses (a reset, a halted CPU), which span the gap, do not play out over seconds of later time.
+GYRO_LAG_S = 0.15
+GYRO_SEGMENT_MIN_S = 0.02
 # A servo does not follow pulse changes inside its dead band (hobby servos: 1-8 µs); the firmware's edges jitter by
 # ±1 µs, which must not walk the crawler.
 SERVO_DEADBAND_US = 2
@@ -53,6 +56,12 @@ GYRO_NOISE = models.GYRO_TURN_SIGMA / math.sqrt(4.0)  # rad/√s
 def poll_period(speed) -> float:
     """Wall seconds between polls for a rig at `speed` (simulated/wall; 0 = free-running): POLL_SIM_S of its time."""
     return max(POLL_MIN_S, POLL_SIM_S / speed) if speed and speed > 0 else POLL_MIN_S
+
+
+def gyro_duration(span_s, lag_s=0.0) -> float:
+    """Seconds to play a segment of frames that lasted span_s and ended lag_s ago: as long as they lasted, but short
+    enough to end within GYRO_LAG_S of their end, and not under GYRO_SEGMENT_MIN_S."""
+    return max(GYRO_SEGMENT_MIN_S, min(span_s, GYRO_LAG_S - lag_s))
 
 
 def gyro_segment(turn, span_s, residual=0.0):
@@ -133,6 +142,7 @@ class World:
         self._gyro_residual = 0.0              # LSB·s left over by the segments' rounding
         self.turned = 0.0                      # rad: the true rotation of the last consume()
         self.turn_span_s = 0.0                 # its frames' simulated duration
+        self.turn_end_s = 0.0                  # the simulated time of its last frame
         self._lock = threading.RLock()
         self._step_lock = threading.Lock()     # step() runs from the world's thread and from the REST front
         self._stop = threading.Event()
@@ -177,7 +187,7 @@ class World:
         steps = models.gait_increments(frames, self.calibration)
         dx, dy, dth = models.compose_steps(steps)
         span_s = frames[-1][0] - frames[0][0]
-        self.turn_span_s = span_s
+        self.turn_span_s, self.turn_end_s = span_s, frames[-1][0]
         if len(steps) == 0:
             return (0.0, 0.0, 0.0)
         k_trans, k_rot = self.motion_noise
@@ -215,13 +225,15 @@ class World:
             if not self.imu_held:  # while held, the body's rotation is not the gyro's: nothing is pushed
                 self.push_imu()
                 if self.turn_span_s > 0 and (self.turned != 0.0 or self.gyro_noise > 0):
-                    self.push_gyro(self.turned, self.turn_span_s)  # at rest too: the gyro's noise never rests
+                    # at rest too: the gyro's noise never rests
+                    self.push_gyro(self.turned, self.turn_span_s, trace.now_us * 1e-6 - self.turn_end_s)
         return moved
 
-    def push_gyro(self, turn, span_s):
-        """Give the rig a z-rate segment of span_s whose sum is the rotation `turn` (rad) plus the gyro's noise."""
+    def push_gyro(self, turn, span_s, lag_s=0.0):
+        """Give the rig a z-rate segment whose sum is the rotation `turn` (rad) of frames that lasted span_s and
+        ended lag_s ago, plus the gyro's noise over span_s (gyro_duration says how long it plays)."""
         measured = turn + self.gyro_noise * math.sqrt(span_s) * float(self._gyro_rng.standard_normal())
-        gz, us, self._gyro_residual = gyro_segment(measured, min(span_s, GYRO_SEGMENT_MAX_S), self._gyro_residual)
+        gz, us, self._gyro_residual = gyro_segment(measured, gyro_duration(span_s, lag_s), self._gyro_residual)
         self.rig.push_gyro(gz, us)
         return gz, us
 
