@@ -14,6 +14,7 @@
 #define MPU_ADDR7 0x68
 #define REG_DATA 0x3B
 #define REG_DATA_END 0x48
+#define GZ 12                     /* GYRO_ZOUT_H - REG_DATA: the z rate's offset in the data registers */
 #define REG_PWR_MGMT_1 0x6B
 #define REG_WHO_AM_I 0x75
 #define PWR_SLEEP 0x40
@@ -32,6 +33,17 @@ int g_mpu_stuck_pending;
 static uint8_t ptr, sla;
 static uint32_t n_reads, n_writes, n_nacks;
 
+static int16_t be16(const uint8_t *b)
+{
+	return (int16_t)(((uint16_t)b[0] << 8) | b[1]);
+}
+
+static void put_be16(uint8_t *b, int16_t v)
+{
+	b[0] = (uint8_t)((uint16_t)v >> 8);
+	b[1] = (uint8_t)((uint16_t)v & 0xFF);
+}
+
 #define GYRO_SEGMENTS 64
 static struct { int16_t gz; uint64_t end_us; } gq[GYRO_SEGMENTS];
 static unsigned gq_len;
@@ -45,7 +57,7 @@ static uint8_t last_read = 0xFF;
  * clipped to the part's range. */
 static int16_t gyro_z_at(uint64_t now)
 {
-	int32_t z = (int16_t)(((uint16_t)live[12] << 8) | live[13]);
+	int32_t z = be16(live + GZ);
 	unsigned n = 0;
 	for (unsigned i = 0; i < gq_len; i++) {
 		if (gq[i].end_us <= now)
@@ -109,15 +121,12 @@ static uint8_t reg_read(uint8_t r)
 	if (r >= REG_DATA && r <= REG_DATA_END) {
 		if (asleep())
 			return frozen[r - REG_DATA];
-		if (r == REG_DATA + 12 || (r == REG_DATA + 13 && prev != REG_DATA + 12)) {
-			/* GYRO_ZOUT: one sample for both bytes of a burst, as the part latches its data registers */
-			uint16_t z = (uint16_t)gyro_z_at(clock_us());
-			gz_latch[0] = (uint8_t)(z >> 8);
-			gz_latch[1] = (uint8_t)(z & 0xFF);
-		}
-		if (r == REG_DATA + 12 || r == REG_DATA + 13)
-			return gz_latch[r - REG_DATA - 12];
-		return live[r - REG_DATA];
+		unsigned i = r - REG_DATA;
+		if (i == GZ || (i == GZ + 1 && prev != REG_DATA + GZ))
+			put_be16(gz_latch, gyro_z_at(clock_us()));  /* one sample for both bytes, as the part latches */
+		if (i == GZ || i == GZ + 1)
+			return gz_latch[i - GZ];
+		return live[i];
 	}
 	return reg[r];
 }
@@ -134,9 +143,7 @@ static void reg_write(uint8_t r, uint8_t v)
 		}
 		if (!asleep() && (v & PWR_SLEEP)) {
 			memcpy(frozen, live, sizeof frozen);
-			uint16_t z = (uint16_t)gyro_z_at(clock_us());
-			frozen[12] = (uint8_t)(z >> 8);
-			frozen[13] = (uint8_t)(z & 0xFF);
+			put_be16(frozen + GZ, gyro_z_at(clock_us()));
 		}
 	}
 	reg[r] = v;
@@ -241,11 +248,6 @@ void mpu_set_raw(const int16_t v[7])
 		live[2 * slot[i]] = (uint8_t)((uint16_t)v[i] >> 8);
 		live[2 * slot[i] + 1] = (uint8_t)((uint16_t)v[i] & 0xFF);
 	}
-}
-
-static int16_t be16(const uint8_t *b)
-{
-	return (int16_t)(((uint16_t)b[0] << 8) | b[1]);
 }
 
 void mpu_report(char *buf, size_t n)

@@ -110,17 +110,16 @@ def particle_spread(slam: FastSLAM, true_pose) -> tuple[float, float]:
     return float(e[order[0]]), float(e[half])
 
 
-BELIEF_LEVEL = 0.9  # belief_quantile: a filter whose belief is honest has the truth outside this share 1 - 0.9 of the time
+BELIEF_LEVEL = 0.9  # belief_quantile: an honest belief has the truth beyond this share of the weight 10 % of the time
 
 
 def belief_quantile(slam: FastSLAM, true_pose) -> float:
     """How much of the weight lies nearer the weighted mean position than the truth does. If the particle set is
     an honest belief, this is uniform over steps and seeds (the truth is beyond BELIEF_LEVEL of the weight at 10 %
     of the steps); an overconfident filter has the truth beyond nearly all of its particles most of the time."""
-    w = slam.weights / slam.weights.sum()
-    m = w @ slam.poses[:, :2]
+    m = slam.mean_pose
     d = np.hypot(slam.poses[:, 0] - m[0], slam.poses[:, 1] - m[1])
-    return float(w[d < math.hypot(true_pose[0] - m[0], true_pose[1] - m[1])].sum())
+    return float(slam.weights[d < math.hypot(true_pose[0] - m[0], true_pose[1] - m[1])].sum())
 
 
 def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), walls=None, seed=None,
