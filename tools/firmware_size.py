@@ -21,15 +21,18 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+from gen_limits import SOURCE as CONFIG_H, read_defines
+
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_ELF = ROOT / ".pio" / "build" / "yun_debian" / "firmware.elf"
 SOURCES = ROOT / "firmware"
 
 # Budgets (firmware issue): the goal is what the stock Bridge library needs for a REST server that does
-# nothing else; the hard limit is half of the Yún's sketch flash (28,672 B) and RAM (2,560 B).
+# nothing else; the hard limit is half of the Yún's sketch flash and RAM (config.h: APP_SECTION_BYTES, RAM_BYTES).
+_BOARD = {name: value for name, value, _ in read_defines(CONFIG_H.read_text())}
 BUDGETS = {
-    "flash": {"goal": 10172, "limit": 14336, "capacity": 28672},
-    "ram": {"goal": 1024, "limit": 1280, "capacity": 2560},
+    "flash": {"goal": 10172, "limit": _BOARD["APP_SECTION_BYTES"] // 2, "capacity": _BOARD["APP_SECTION_BYTES"]},
+    "ram": {"goal": 1024, "limit": _BOARD["RAM_BYTES"] // 2, "capacity": _BOARD["RAM_BYTES"]},
 }
 RAM_BASE = 0x800000
 

@@ -10,6 +10,11 @@
 
 #define FW_VERSION "0.1.0"
 
+/* ---- The board (Arduino Yun: ATmega32U4 with the Caterina bootloader) ------------------------------ */
+#define APP_SECTION_BYTES 28672          /* flash for the firmware; the bootloader owns 0x7000..0x7FFF */
+#define FLASH_BYTES 32768                /* ATmega32U4 program flash */
+#define RAM_BYTES 2560                   /* ATmega32U4 SRAM */
+
 /* ---- Pin map (wiring table: docs/hardware.md) ----------------------------------------------- */
 /* Reserved, never touched by this firmware: D0/D1 Serial1 to Linux, D2/D3 I2C (MPU-6050),
  * D7 Linux handshake, D13 LED. */
@@ -91,6 +96,8 @@
 
 /* ---- Protocol, console, system -------------------------------------------------------------------- */
 #define LINE_MAX 63                      /* bytes of one command line, without its terminator */
+#define MOVE_FOOT_MAX 100                /* MOVE's three feet: -MOVE_FOOT_MAX..MOVE_FOOT_MAX (% around the 50 % rest) */
+#define MOVE_HEIGHT_MAX 100              /* MOVE's MinHeight and MaxHeight: 0..MOVE_HEIGHT_MAX % */
 #define MOVE_MAX_COUNT 20                /* AmountMovements 1..MOVE_MAX_COUNT */
 #define WATCHDOG_TIMEOUT_MS 1000         /* period: a hang is noted after one, reset after two */
 #define EEPROM_CONSOLE_ADDR 0            /* one byte: magic in the high nibble, mode in bit 0 */
@@ -206,6 +213,9 @@
 #endif
 #if MOVE_MAX_COUNT < 1 || MOVE_MAX_COUNT > 100
 #error "config.h: MOVE_MAX_COUNT must be 1-100"
+#endif
+#if MOVE_FOOT_MAX < 1 || MOVE_FOOT_MAX > 100 || MOVE_HEIGHT_MAX < 1 || MOVE_HEIGHT_MAX > 100
+#error "config.h: MOVE_FOOT_MAX and MOVE_HEIGHT_MAX must be 1-100 (the gait maps them onto 0..100 %)"
 #endif
 
 #endif /* CONFIG_H */

@@ -25,6 +25,16 @@ def test_limits_module_is_generated_from_config_h():
     assert result.returncode == 0, result.stderr
 
 
+def test_the_board_file_takes_its_sizes_from_config_h():
+    # PlatformIO's board file (JSON, read by the offline platform) cannot include config.h: its flash and RAM
+    # sizes must be config.h's, the one place they are set.
+    import json
+    from isas_crawler import limits
+    board = json.loads((ROOT / "tools" / "platformio" / "avr-debian" / "boards" / "yun.json").read_text())
+    assert (board["upload"]["maximum_size"], board["upload"]["maximum_ram_size"]) == (limits.APP_SECTION_BYTES,
+                                                                                       limits.RAM_BYTES)
+
+
 def test_limits_generator_reads_every_kind_of_define():
     sys.path.insert(0, str(ROOT / "tools"))
     try:

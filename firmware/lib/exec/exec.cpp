@@ -1,5 +1,6 @@
 // exec: see exec.h. One handler per command, in the order of the parser's command ids.
 #include "exec.h"
+#include <string.h>
 #include "config.h"
 #include "gait.h"
 #include "hal.h"
@@ -72,11 +73,9 @@ static uint8_t run_status(const Command *, Reply *r) {
   s.moving = gait_running();
   for (uint8_t i = 0; i < SERVO_COUNT; i++) s.servo_us[i] = servo_pos_us(i);
   s.link_up = !serial1_console && bridge_up();
-  s.rx = ls->rx;
-  s.tx = ls->tx;
-  s.crc = ls->crc;
-  s.retry = ls->retry;
-  s.restart = ls->restart;
+  // NOTE: one copy of the five counters, not five (about 100 B less flash); their order is the reply's.
+  static_assert(sizeof *ls == 5 * sizeof(uint32_t), "BridgeStats: rx, tx, crc, retry, restart as StatusData");
+  memcpy(&s.rx, ls, sizeof *ls);
   s.err = last_err;
   reply_status(r, &s);
   return ERR_NONE;

@@ -12,10 +12,14 @@ static const CommandSpec specs[] PROGMEM = {
     {"STOP", 0, 0}, {"SERVO", 1, 2}, {"CONSOLE", 0, 1}};
 #define SPEC_COUNT (sizeof specs / sizeof specs[0])
 
-// Argument ranges per command (lo, hi); SERVO's pulse range is checked per servo below.
-static const int16_t ranges[][2] PROGMEM = {
+// Argument ranges per command (lo, hi), in the order of specs; SERVO's pulse range is checked per servo below.
+// NOTE: int8_t (every range but the pulse fits, checked below): half the table and shorter loads.
+static_assert(SONAR_MAX_READINGS <= 127 && MOVE_MAX_COUNT <= 127 && MOVE_FOOT_MAX <= 127 && MOVE_HEIGHT_MAX <= 127,
+              "protocol: the argument ranges are kept as int8_t");
+static const int8_t ranges[][2] PROGMEM = {
     /* US */ {0, SONAR_COUNT - 1}, {1, SONAR_MAX_READINGS},
-    /* MOVE */ {-100, 100}, {-100, 100}, {-100, 100}, {0, 100}, {0, 100}, {1, MOVE_MAX_COUNT},
+    /* MOVE */ {-MOVE_FOOT_MAX, MOVE_FOOT_MAX}, {-MOVE_FOOT_MAX, MOVE_FOOT_MAX}, {-MOVE_FOOT_MAX, MOVE_FOOT_MAX},
+    {0, MOVE_HEIGHT_MAX}, {0, MOVE_HEIGHT_MAX}, {1, MOVE_MAX_COUNT},
     /* SERVO */ {0, SERVO_COUNT - 1}, {0, 0},
     /* CONSOLE */ {0, 1}};
 static const uint8_t range_first[] PROGMEM = {0, 2, 0, 0, 0, 8, 10};
@@ -117,8 +121,8 @@ uint8_t proto_parse(const char *line, uint8_t len, Command *cmd) {
   uint8_t first = pgm_read_byte(&range_first[id - 1]);
   for (uint8_t a = 0; a < count; a++) {
     int16_t v = cmd->arg[a];
-    int16_t lo = (int16_t)pgm_read_word(&ranges[first + a][0]);
-    int16_t hi = (int16_t)pgm_read_word(&ranges[first + a][1]);
+    int16_t lo = (int8_t)pgm_read_byte(&ranges[first + a][0]);
+    int16_t hi = (int8_t)pgm_read_byte(&ranges[first + a][1]);
     if (id == CMD_SERVO && a == 1) {
       lo = (int16_t)pgm_read_word(&servo_us_range[cmd->arg[0]][0]);
       hi = (int16_t)pgm_read_word(&servo_us_range[cmd->arg[0]][1]);

@@ -44,8 +44,11 @@ class Spec:
     reply_key: str = ""
 
 
-# MOVE's feet are -100..100 % of a servo's travel around its 50 % rest, the heights 0..100 % (docs/protocol.md).
-_MOVE_RANGES = ((-100, 100), (-100, 100), (-100, 100), (0, 100), (0, 100), (1, limits.MOVE_MAX_COUNT))
+# MOVE's feet are -100..100 % of a servo's travel around its 50 % rest, the heights 0..100 % (docs/protocol.md),
+# as config.h sets them.
+_FOOT = (-limits.MOVE_FOOT_MAX, limits.MOVE_FOOT_MAX)
+_HEIGHT = (0, limits.MOVE_HEIGHT_MAX)
+_MOVE_RANGES = (_FOOT, _FOOT, _FOOT, _HEIGHT, _HEIGHT, (1, limits.MOVE_MAX_COUNT))
 SPECS = {
     "US": Spec((Arg("sensor", 0, limits.SONAR_COUNT - 1), Arg("readings", 1, limits.SONAR_MAX_READINGS)), 1, (1,),
                "us"),

@@ -22,7 +22,7 @@ import urllib.parse
 
 from ..checkout import REPO_ROOT
 from . import commands
-from .image import ImageError, load_hex
+from .image import APP_SECTION_BYTES, ImageError, load_hex
 from .ssh import DeployError, NotAYun, NotVerified, Remote, RemoteFailed, render
 
 VERIFY_TIMEOUT_S = 60.0      # a flashed firmware boots, starts its Bridge (seconds) and answers REST
@@ -161,7 +161,7 @@ def cmd_flash(args) -> int:
             print(f"crawler flash: refused, nothing was copied: {exc}", file=sys.stderr)
             return 2
         version = commands.firmware_version(image.flat())
-        _say(f"image {hex_path}: {image.size} B of flash (application section: 28672 B)"
+        _say(f"image {hex_path}: {image.size} B of flash (application section: {APP_SECTION_BYTES} B)"
              + (f", firmware {version}" if version else ", not this project's firmware"))
         if args.port:
             _flash_usb(args, hex_path)
@@ -298,7 +298,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("flash", help="build and flash the firmware over Wi-Fi or USB, then check it answers",
                        description="Build the firmware (pio run -e yun_debian) unless --hex is given, refuse an "
-                                   "image that is not Intel HEX or over 28,672 B, flash it over Wi-Fi (the Yún's "
+                                   f"image that is not Intel HEX or over {APP_SECTION_BYTES:,} B, flash it over Wi-Fi (the Yún's "
                                    "run-avrdude) or USB (avrdude avr109 after the 1200-baud touch), then check "
                                    "that the new firmware answers STATUS over REST.")
     where = p.add_mutually_exclusive_group()

@@ -2,15 +2,17 @@
 
 Standard library only: the twin's USB bootloader and the Wi-Fi flashing path use the same checks. An image is
 refused when it is not Intel HEX (a bad record, checksum, record type or no end-of-file record) or when any of its
-bytes lies outside the ATmega32U4's application section (the 28,672 B below the Caterina bootloader at 0x7000).
+bytes lies outside the ATmega32U4's application section (limits.APP_SECTION_BYTES, 28,672 B below the Caterina bootloader at 0x7000).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
-APP_SECTION_BYTES = 28672       # boards.txt yun: upload.maximum_size (the bootloader owns 0x7000..0x7FFF)
-FLASH_BYTES = 32768             # ATmega32U4
+from .. import limits
+
+APP_SECTION_BYTES = limits.APP_SECTION_BYTES   # config.h (the bootloader owns 0x7000..0x7FFF)
+FLASH_BYTES = limits.FLASH_BYTES               # ATmega32U4
 SIGNATURE = bytes((0x1E, 0x95, 0x87))   # ATmega32U4
 MAX_FILE_BYTES = 1 << 20        # NOTE: bounded read; a 28 KB image is about 80 KB of text
 
