@@ -19,7 +19,15 @@ from isas_crawler.twin.uci import RestConfig, password_hash
 HTTP_OF = {name: http for _c, (name, http, *_r) in ERRORS.items()}
 
 
+_warm = []
+
+
 def new_sketch(seed=0):
+    if not _warm:
+        # a throwaway sketch's first ping loads the acoustics kernels (numba) into this process once: 1-3 s, which
+        # would otherwise fall into a test's first US and outlast the fake Yun's 0.5 s socket timeout
+        SimCrawler(load_scene(default_scene_path()), seed=seed).answer("us/0/1")
+        _warm.append(True)
     return SimCrawler(load_scene(default_scene_path()), seed=seed)
 
 

@@ -123,3 +123,29 @@ def test_dataset_runs_over_seeds_on_two_workers_are_the_single_process_rows(clus
     untimed = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]  # noqa: E731
     assert ran.workers == 2 and untimed(one) == untimed(two)
     assert [(r["log"], r["seed"], r["scans_used"]) for r in one] == [(str(log), 0, 5), (str(log), 1, 5)]
+
+
+def test_crawler_dataset_run_sweeps_seeds_and_logs_on_the_scheduler(cluster, tmp_path, capsys):
+    """`crawler dataset run A B --seeds 2 --scheduler ADDRESS`: one row per (log, seed) in order, the median per
+    log, in seeds.json (that the rows do not depend on where they ran is the run_many test above)."""
+    import json
+    import statistics
+
+    from isas_crawler.cli import main
+    a, b = _room_log(tmp_path / "a.clf"), _room_log(tmp_path / "b.clf", steps=4)
+    out = tmp_path / "sweep"
+    assert main(["dataset", "run", str(a), str(b), "--seeds", "2", "--seed", "3", "--particles", "3",
+                 "--out", str(out), "--scheduler", cluster.scheduler_address]) == 0
+    text = capsys.readouterr()
+    assert "median" in text.out and "2 workers" in text.err and "written:" in text.err
+    doc = json.loads((out / "seeds.json").read_text())
+    assert [(Path(r["log"]).name, r["seed"], r["scans_used"]) for r in doc["rows"]] == [
+        ("a.clf", 3, 5), ("a.clf", 4, 5), ("b.clf", 3, 4), ("b.clf", 4, 4)]
+    assert (doc["ran"]["where"], doc["ran"]["workers"], doc["ran"]["runs"]) == (cluster.scheduler_address, 2, 4)
+    assert doc["seeds"] == [3, 4] and [m["seeds"] for m in doc["medians"]] == [2, 2]
+    assert doc["medians"][1]["realtime_factor"] == statistics.median(r["realtime_factor"] for r in doc["rows"][2:])
+    # bad input: one relations file for two logs, a worker count of 0
+    assert main(["dataset", "run", str(a), str(b), "--relations", str(a)]) == 2
+    assert "give one per log" in capsys.readouterr().err
+    assert main(["dataset", "run", str(a), "--seeds", "2", "--jobs", "0"]) == 2
+    assert "--jobs must be >= 1" in capsys.readouterr().err
