@@ -123,8 +123,32 @@ def defined_in(name):
     variable = re.compile(r"^(?:[A-Za-z_]|\s+static\b)[\w:<> *,\"]*[ *,]" + n +
                           r"\s*(\[[^\]]*\]\s*)*(PROGMEM\b|=|;|,|__attribute__)")
     function = re.compile(r"^[A-Za-z][\w:<> *\"]*[ *]" + n + r"\s*\(")
+    by_macro = re.compile(r"^[A-Z][A-Z0-9_]*\(\s*" + n + r"\s*,")  # e.g. STRING_DESC(product, ...)
     for f, lines in _definitions:
-        if any(variable.search(line) or function.search(line) for line in lines):
+        if any(variable.search(line) or function.search(line) or by_macro.search(line) for line in lines):
+            return module_of_path(f)
+    return None
+
+
+_vector_names = None
+
+
+def vector_module(name):
+    """Module whose sources hold the ISR of __vector_N (named by the device header: USB_COM_vect is 11)."""
+    global _vector_names
+    m = re.match(r"__vector_(\d+)$", name)
+    if not m:
+        return None
+    if _vector_names is None:
+        header = Path("/usr/lib/avr/include/avr/iom32u4.h")
+        text = header.read_text(errors="replace") if header.exists() else ""
+        _vector_names = {int(n): v for v, n in re.findall(r"#define\s+(\w+_vect)_num\s+(\d+)", text)}
+    vect = _vector_names.get(int(m.group(1)))
+    if vect is None:
+        return None
+    defined_in("")  # loads the sources
+    for f, lines in _definitions:
+        if any(re.match(r"^ISR\(\s*" + vect + r"\b", line) for line in lines):
             return module_of_path(f)
     return None
 
@@ -214,20 +238,31 @@ def modules(elf):
             if module is None and path:
                 module = module_of_path(path) or ("avr-libc" if "/usr/lib/avr/" in path else None)
             if sname.startswith("__") and not (path and module):
-                module = "libgcc"
+                module = vector_module(sname) or "libgcc"
             if module is None:  # a PSTR string ("f(...)::__c") or a table: where its function or name is defined
                 owner = pname.split("::")[0].split("(")[0]
                 module = by_function_module.get(owner) or defined_in(owner)
             covered += ssize
-            if out == ".text" and code.get(saddr, (0, None))[1]:
-                # code: each instruction to the module of the line it came from (inlined code included)
+            lined = out == ".text" and any(code.get(a, (0, None))[1] for a in range(saddr, saddr + ssize, 2))
+            if lined:
+                # code: each instruction to the module of the line it came from (inlined code included); one
+                # without a line (an ISR's register saves) to the module most of the function came from
                 split = defaultdict(int)
+                unlined = 0
                 a = saddr
                 while a < saddr + ssize:
                     n, path = code.get(a, (2, None))
-                    split[(path and module_of_path(path)) or
-                          ("avr-libc" if path and "/usr/lib/avr/" in path else module or "unattributed")] += n
+                    if path is None and (module is None or module == "libgcc"):
+                        unlined += n
+                    else:
+                        split[(path and module_of_path(path)) or
+                              ("avr-libc" if path and "/usr/lib/avr/" in path else module or "unattributed")] += n
                     a += n
+                if unlined:
+                    owner = max(split, key=split.get)
+                    split[owner] += unlined
+                    if module is None or module == "libgcc":
+                        module = owner
                 for mod, n in split.items():
                     add(mod, out, n, sname if mod == module else "in " + plain_name(sname).split("(")[0])
                 continue

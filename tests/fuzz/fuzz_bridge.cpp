@@ -97,7 +97,8 @@ static bool done(Reply *r) {
   if (deferred_polls < 0 || --deferred_polls > 0) return false;
   deferred_polls = -1;
   if (trace) fprintf(stderr, "fuzz_bridge: deferred reply done\n");
-  reply_move(r, 1, 1, 1234, false);
+  const GaitResult g = {1, 1, 1234, false};
+  reply_move(r, &g);
   return true;
 }
 

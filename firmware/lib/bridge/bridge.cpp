@@ -71,7 +71,7 @@ static uint16_t tx_crc, rx_crc;
 
 static void put(uint8_t b) {
   tx_crc = bridge_crc_update(tx_crc, b);
-  hal_uart_write(&b, 1);
+  hal_uart_put(b);
 }
 
 static void send(uint8_t idx, const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb) {
@@ -164,7 +164,7 @@ bool bridge_start(void) {
   for (uint8_t i = 0; i < sizeof shell_script; i++) {
     uint8_t b = pgm_read_byte(&shell_script[i]);
     if (b & 0x80) wait_ms((uint16_t)((b & 0x7F) * 10));
-    else hal_uart_write(&b, 1);
+    else hal_uart_put(b);
   }
   hal_uart_flush_rx();
   // 3. Reset/version: [0, '1', '6', '1'] from bridge.py; byte 0 not 0 is a refusal.
@@ -186,38 +186,36 @@ static int16_t call(const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb
 // A socket command: letter, id, then an optional byte; returns the reply length or BRIDGE_FAIL.
 static int16_t sock(uint8_t letter, uint8_t id, uint8_t extra, uint8_t nextra, const char *data, uint16_t n,
                     uint8_t *rx, uint8_t rxmax) {
-  uint8_t cmd[3] = {letter, id, extra};
+  static uint8_t cmd[3];  // NOTE: static, so its callers need no stack frame (as reply1 below)
+  cmd[0] = letter;
+  cmd[1] = id;
+  cmd[2] = extra;
   return call(cmd, (uint16_t)(2 + nextra), (const uint8_t *)data, n, rx, rxmax);
 }
 
+// NOTE: the one-byte replies of the socket commands land here, not in a buffer on each caller's stack (every
+// stack frame costs its function about 40 B of flash).
+static uint8_t reply1;
+
 bool bridge_listen(uint16_t port) {
-  uint8_t rx[1];
-  int16_t n = sock('N', (uint8_t)(port >> 8), (uint8_t)port, 1, "127.0.0.1", 9, rx, 1);
-  return n == 1 && rx[0] == 1;
+  int16_t n = sock('N', (uint8_t)(port >> 8), (uint8_t)port, 1, "127.0.0.1", 9, &reply1, 1);
+  return n == 1 && reply1 == 1;
 }
 
 int16_t bridge_accept(void) {
-  uint8_t rx[1];
-  int16_t n = call((const uint8_t *)"k", 1, 0, 0, rx, 1);
+  int16_t n = call((const uint8_t *)"k", 1, 0, 0, &reply1, 1);
   if (n < 0) return -2;
-  return n == 0 ? -1 : rx[0];
+  return n == 0 ? -1 : reply1;
 }
 
 int16_t bridge_read(uint8_t id, uint8_t *buf, uint8_t max) { return sock('K', id, max, 1, 0, 0, buf, max); }
 
-bool bridge_write(uint8_t id, const char *data, uint16_t n) {
-  uint8_t rx[1];
-  return sock('l', id, 0, 0, data, n, rx, 1) >= 0;
-}
+bool bridge_write(uint8_t id, const char *data, uint16_t n) { return sock('l', id, 0, 0, data, n, &reply1, 1) >= 0; }
 
 int8_t bridge_connected(uint8_t id) {
-  uint8_t rx[1];
-  int16_t n = sock('L', id, 0, 0, 0, 0, rx, 1);
+  int16_t n = sock('L', id, 0, 0, 0, 0, &reply1, 1);
   if (n < 0) return BRIDGE_FAIL;
-  return (int8_t)(n == 1 && rx[0] == 1);
+  return (int8_t)(n == 1 && reply1 == 1);
 }
 
-bool bridge_close(uint8_t id) {
-  uint8_t rx[1];
-  return sock('j', id, 0, 0, 0, 0, rx, 1) >= 0;
-}
+bool bridge_close(uint8_t id) { return sock('j', id, 0, 0, 0, 0, &reply1, 1) >= 0; }

@@ -8,7 +8,8 @@ static void flush(Reply *r) {
   r->len = 0;
 }
 
-void console_init(Console *c, uint8_t origin, int16_t (*read)(void), void (*write)(const uint8_t *, uint16_t)) {
+// NOTE: noinline: LTO copied it into both calls (6 B more flash).
+void __attribute__((noinline)) console_init(Console *c, uint8_t origin, int16_t (*read)(void), void (*write)(const uint8_t *, uint16_t)) {
   c->origin = origin;
   c->read = read;
   c->write = write;

@@ -15,7 +15,7 @@ static_assert(ERR_IMU_STUCK - ERR_IMU_ABSENT == IMU_STUCK - IMU_ABSENT &&
 
 static bool serial1_console;     // Serial1 is a line console (since reset)
 static uint8_t last_err;
-static uint8_t move_owner = ORIGIN_NONE;
+static uint8_t move_owner;       // exec_init: ORIGIN_NONE
 static bool move_ended;          // the gait ended; its reply is not sent yet
 static uint8_t line_origin;      // of the line being run
 
@@ -145,8 +145,7 @@ void exec_poll(void) {
 uint8_t exec_move_waiting(void) { return move_ended ? move_owner : ORIGIN_NONE; }
 
 void exec_move_reply(Reply *r) {
-  const GaitResult *g = gait_result();
-  reply_move(r, g->asked, g->done, g->ms, g->stopped);
+  reply_move(r, gait_result());
   move_ended = false;
   move_owner = ORIGIN_NONE;
 }

@@ -49,6 +49,13 @@ void gait_start(const GaitMove *move, uint32_t now_ms) {
   gait_poll(now_ms);
 }
 
+// NOTE: out of line, shared by the end and the stop (each inlined 32-bit subtraction costs about 40 B).
+static void __attribute__((noinline)) finish(uint32_t now_ms, bool stopped) {
+  running = false;
+  result_.stopped = stopped;
+  result_.ms = now_ms - start_ms;
+}
+
 bool gait_poll(uint32_t now_ms) {
   if (!running) return false;
   // A step whose servos are already there takes no time: several may pass in one call.
@@ -56,8 +63,7 @@ bool gait_poll(uint32_t now_ms) {
     if (step_ == GAIT_STEPS) {
       step_ = 0;
       if (++result_.done >= move_.count) {
-        running = false;
-        result_.ms = now_ms - start_ms;
+        finish(now_ms, false);
         return true;
       }
     }
@@ -69,9 +75,7 @@ bool gait_poll(uint32_t now_ms) {
 bool gait_stop(uint32_t now_ms) {
   servo_hold();
   if (!running) return false;
-  running = false;
-  result_.stopped = true;
-  result_.ms = now_ms - start_ms;
+  finish(now_ms, true);
   return true;
 }
 

@@ -10,7 +10,8 @@ struct GaitMove {
   uint8_t count;                           // movements, 1..MOVE_MAX_COUNT
 };
 
-struct GaitResult {
+// NOTE: packed, in the order of the MOVE reply's fields: reply_move prints it as it is (reply.h).
+struct __attribute__((packed)) GaitResult {
   uint8_t asked, done;
   uint32_t ms;
   bool stopped;

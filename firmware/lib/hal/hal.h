@@ -35,6 +35,7 @@ bool hal_capture_get(uint16_t *ticks);
 void hal_uart_begin(uint32_t baud);
 int16_t hal_uart_read(void);         // -1 when nothing is buffered
 void hal_uart_write(const uint8_t *buf, uint16_t len);
+void hal_uart_put(uint8_t b);          // one byte (what hal_uart_write does for each)
 void hal_uart_flush_rx(void);
 
 uint8_t hal_eeprom_read(uint16_t addr);

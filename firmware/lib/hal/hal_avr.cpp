@@ -179,15 +179,17 @@ int16_t hal_uart_read(void) {
   return b;
 }
 
-void hal_uart_write(const uint8_t *buf, uint16_t len) {
-  while (len--) {
-    // Bounded: one byte takes 40 us at 250 kbaud; a UART that never frees its buffer cannot hang us.
-    uint16_t start = hal_ticks();
-    while (!(UCSR1A & _BV(UDRE1)) && (uint16_t)(hal_ticks() - start) < 200 * HAL_TICKS_PER_US) {
-    }
-    UDR1 = *buf++;
+void hal_uart_put(uint8_t b) {
+  // Bounded: one byte takes 40 us at 250 kbaud; a UART that never frees its buffer cannot hang us.
+  uint16_t start = hal_ticks();
+  while (!(UCSR1A & _BV(UDRE1)) && (uint16_t)(hal_ticks() - start) < 200 * HAL_TICKS_PER_US) {
   }
+  UDR1 = b;
   // NOTE: the last byte is still in the shift register; replies are read after that anyway.
+}
+
+void hal_uart_write(const uint8_t *buf, uint16_t len) {
+  while (len--) hal_uart_put(*buf++);
 }
 
 void hal_uart_flush_rx(void) {

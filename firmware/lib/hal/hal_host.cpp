@@ -126,6 +126,8 @@ void hal_uart_write(const uint8_t *buf, uint16_t len) {
   if (hal_host.on_uart_tx) hal_host.on_uart_tx(buf, len);
 }
 
+void hal_uart_put(uint8_t b) { hal_uart_write(&b, 1); }
+
 void hal_uart_flush_rx(void) { hal_host.uart_rx.clear(); }
 
 uint8_t hal_eeprom_read(uint16_t addr) { return hal_host.eeprom[addr % sizeof hal_host.eeprom]; }

@@ -32,19 +32,18 @@ static uint8_t to_error(uint8_t twi) {
   return IMU_STUCK;
 }
 
-// Scaling by multiply and shift (no division on the AVR); the arithmetic shift of a negative
-// product floors, and the added half rounds to nearest.
-static int16_t scale(int16_t raw, int32_t mul, uint8_t shift) {
-  return (int16_t)(((int32_t)raw * mul + ((int32_t)1 << (shift - 1))) >> shift);
-}
+// Scaling by a multiply with a 0.16 fixed-point factor (no division on the AVR); the arithmetic shift of a
+// negative product floors, and the added half rounds to nearest. NOTE: one shift for all (the accelerometer's
+// 125 / 2^11 is 4000 / 2^16 exactly), so the result is the product's high word.
+static int16_t scale(int16_t raw, uint16_t mul) { return (int16_t)(((int32_t)raw * mul + 32768L) >> 16); }
 
-int16_t imu_accel_mg(int16_t raw) { return scale(raw, 125, 11); }                 // 1000/16384 exactly
-int16_t imu_gyro_cdps(int16_t raw) { return scale(raw, 50027, 16); }              // 100/131
-int16_t imu_temp_cC(int16_t raw) { return (int16_t)(scale(raw, 19275, 16) + 3653); }  // 100/340, +36.53
+int16_t imu_accel_mg(int16_t raw) { return scale(raw, 4000); }                 // 1000/16384 exactly
+int16_t imu_gyro_cdps(int16_t raw) { return scale(raw, 50027); }              // 100/131
+int16_t imu_temp_cC(int16_t raw) { return (int16_t)(scale(raw, 19275) + 3653); }  // 100/340, +36.53
 
 static uint8_t wake(void) {
   if (awake) return IMU_OK;
-  uint8_t id;
+  static uint8_t id;  // NOTE: static, as the buffers below: no stack frame (flash)
   uint8_t e = to_error(twi_read_regs(IMU_ADDR, REG_WHO_AM_I, &id, 1));
   if (e) return e;
   if (id != WHO_AM_I_VALUE) return IMU_BAD_ID;
@@ -64,21 +63,26 @@ static uint8_t read_awake(uint8_t reg, uint8_t *b, uint8_t n) {
 
 // The sum is kept in units that make the final conversion a shift: the rate in 0.01 deg/s times 1.024
 // (YAW_RATE_MUL = 100/131 * 1.024 in 16.16) times ms is 1/1024 of 0.01 deg, so no 32-bit division.
-// NOTE: the sum saturates beyond what imu_yaw_cdeg can report, and a piece (the time between two
-// background calls) stays far under the 83 s at full rate that would overflow 32 bits (25,613 units).
-#define YAW_RATE_MUL 51228L
-#define YAW_SUM_LIMIT 40960000L
+// NOTE: the sum saturates beyond what imu_yaw_cdeg can report, at +-625 * 65536 so that the test is on the
+// high half only. A piece (the time between two background calls, which the watchdog keeps below 2 s) is
+// taken in 16 bits: below 65 s, a 16 x 16 multiply. Both together: about 30 B less flash than in 32 bits.
+#define YAW_RATE_MUL 51228u
+#define YAW_SUM_LIMIT_HI 625
+#define YAW_SUM_LIMIT ((int32_t)YAW_SUM_LIMIT_HI << 16)
 
 static void yaw_add(uint32_t now_ms) {
-  int32_t s = yaw_sum + (int32_t)yaw_rate * (int32_t)(now_ms - yaw_t);
-  yaw_sum = s > YAW_SUM_LIMIT ? YAW_SUM_LIMIT : s < -YAW_SUM_LIMIT ? -YAW_SUM_LIMIT : s;
+  int32_t s = yaw_sum + (int32_t)yaw_rate * (uint16_t)(now_ms - yaw_t);
+  int16_t hi = (int16_t)((uint32_t)s >> 16);
+  if (hi >= YAW_SUM_LIMIT_HI) s = YAW_SUM_LIMIT;
+  else if (hi < -YAW_SUM_LIMIT_HI) s = -YAW_SUM_LIMIT;
+  yaw_sum = s;
   yaw_t = now_ms;
 }
 
 static void yaw_sample(uint32_t now_ms) {
   yaw_add(now_ms);
-  uint8_t b[2];
-  yaw_rate = read_awake(REG_GYRO_ZOUT_H, b, 2) ? 0 : scale((int16_t)((uint16_t)b[0] << 8 | b[1]), YAW_RATE_MUL, 16);
+  static uint8_t b[2];
+  yaw_rate = read_awake(REG_GYRO_ZOUT_H, b, 2) ? 0 : scale((int16_t)((uint16_t)b[0] << 8 | b[1]), YAW_RATE_MUL);
 }
 
 void imu_yaw_start(uint32_t now_ms) {
@@ -112,15 +116,15 @@ int16_t imu_yaw_cdeg(void) {
 }
 
 uint8_t imu_read(ImuReading *out) {
-  uint8_t b[14];
+  static uint8_t b[14];
   uint8_t e = read_awake(REG_ACCEL_XOUT_H, b, sizeof b);
   if (e) return e;
   // NOTE: one loop over a table, not seven inlined 32-bit multiplies (about 150 B less flash).
-  static const uint16_t mul[7] PROGMEM = {125, 125, 125, 19275, 50027, 50027, 50027};
+  static const uint16_t mul[7] PROGMEM = {4000, 4000, 4000, 19275, 50027, 50027, 50027};
   int16_t v[7];  // register order: accel x y z, temperature, gyro x y z
   for (uint8_t i = 0; i < 7; i++) {
     int16_t raw = (int16_t)((uint16_t)b[2 * i] << 8 | b[2 * i + 1]);
-    v[i] = scale(raw, pgm_read_word(&mul[i]), i < 3 ? 11 : 16);
+    v[i] = scale(raw, pgm_read_word(&mul[i]));
   }
   out->ax_mg = v[0];
   out->ay_mg = v[1];

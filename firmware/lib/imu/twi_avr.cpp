@@ -15,22 +15,35 @@ void twi_init(void) {
   TWCR = _BV(TWEN);
 }
 
-// Starts one bus step and waits for it; returns the TWI status or 0xFF on timeout.
-static uint8_t step(uint8_t twcr) {
+#define GO (_BV(TWINT) | _BV(TWEN))
+
+// Starts one bus step, waits for it and compares the status with the one it must give. NOTE: one check for
+// every step (not a branch per step and outcome: about 50 B less flash).
+static uint8_t step(uint8_t twcr, uint8_t want) {
   TWCR = twcr;
   uint16_t start = hal_ticks();
   while (!(TWCR & _BV(TWINT))) {
     if ((uint16_t)(hal_ticks() - start) > TWI_TIMEOUT_TICKS) {
       TWCR = 0;  // release the bus and the unit, then start afresh
       twi_init();
-      return 0xFF;
+      return TWI_TIMEOUT;
     }
   }
-  return TW_STATUS;
+  uint8_t s = TW_STATUS;
+  if (s == want || (want == TW_START && s == TW_REP_START)) return TWI_OK;
+  if (s == TW_MT_SLA_NACK || s == TW_MR_SLA_NACK) return TWI_NACK_ADDR;
+  return s == TW_MT_DATA_NACK ? TWI_NACK_DATA : TWI_BUS_ERROR;
 }
 
-static uint8_t stop(uint8_t result) {
-  TWCR = _BV(TWINT) | _BV(TWEN) | _BV(TWSTO);
+static uint8_t send(uint8_t byte, uint8_t want) {
+  TWDR = byte;
+  return step(GO, want);
+}
+
+// The STOP after a transfer (also after a refused step; a timeout has reset the unit already).
+static uint8_t end(uint8_t result) {
+  if (result == TWI_TIMEOUT) return result;
+  TWCR = GO | _BV(TWSTO);
   uint16_t start = hal_ticks();
   while (TWCR & _BV(TWSTO)) {
     if ((uint16_t)(hal_ticks() - start) > TWI_TIMEOUT_TICKS) {
@@ -42,49 +55,29 @@ static uint8_t stop(uint8_t result) {
   return result;
 }
 
-static uint8_t begin(uint8_t sla, uint8_t reg) {
-  uint8_t s = step(_BV(TWINT) | _BV(TWSTA) | _BV(TWEN));
-  if (s == 0xFF) return TWI_TIMEOUT;
-  if (s != TW_START && s != TW_REP_START) return stop(TWI_BUS_ERROR);
-  TWDR = sla;
-  s = step(_BV(TWINT) | _BV(TWEN));
-  if (s == 0xFF) return TWI_TIMEOUT;
-  if (s == TW_MT_SLA_NACK) return stop(TWI_NACK_ADDR);
-  if (s != TW_MT_SLA_ACK) return stop(TWI_BUS_ERROR);
-  TWDR = reg;
-  s = step(_BV(TWINT) | _BV(TWEN));
-  if (s == 0xFF) return TWI_TIMEOUT;
-  if (s != TW_MT_DATA_ACK) return stop(TWI_NACK_DATA);
-  return TWI_OK;
+// START, the address to write, the register: how both transfers begin.
+static uint8_t begin(uint8_t addr7, uint8_t reg) {
+  uint8_t e = step(GO | _BV(TWSTA), TW_START);
+  if (!e) e = send((uint8_t)(addr7 << 1), TW_MT_SLA_ACK);
+  if (!e) e = send(reg, TW_MT_DATA_ACK);
+  return e;
 }
 
 uint8_t twi_write_reg(uint8_t addr7, uint8_t reg, uint8_t value) {
-  uint8_t r = begin((uint8_t)(addr7 << 1), reg);
-  if (r != TWI_OK) return r;
-  TWDR = value;
-  uint8_t s = step(_BV(TWINT) | _BV(TWEN));
-  if (s == 0xFF) return TWI_TIMEOUT;
-  return stop(s == TW_MT_DATA_ACK ? TWI_OK : TWI_NACK_DATA);
+  uint8_t e = begin(addr7, reg);
+  if (!e) e = send(value, TW_MT_DATA_ACK);
+  return end(e);
 }
 
 uint8_t twi_read_regs(uint8_t addr7, uint8_t reg, uint8_t *buf, uint8_t n) {
-  uint8_t r = begin((uint8_t)(addr7 << 1), reg);
-  if (r != TWI_OK) return r;
-  uint8_t s = step(_BV(TWINT) | _BV(TWSTA) | _BV(TWEN));
-  if (s == 0xFF) return TWI_TIMEOUT;
-  if (s != TW_REP_START) return stop(TWI_BUS_ERROR);
-  TWDR = (uint8_t)((addr7 << 1) | 1);
-  s = step(_BV(TWINT) | _BV(TWEN));
-  if (s == 0xFF) return TWI_TIMEOUT;
-  if (s == TW_MR_SLA_NACK) return stop(TWI_NACK_ADDR);
-  if (s != TW_MR_SLA_ACK) return stop(TWI_BUS_ERROR);
-  for (uint8_t i = 0; i < n; i++) {
-    bool last = i + 1 == n;
-    s = step(last ? (_BV(TWINT) | _BV(TWEN)) : (_BV(TWINT) | _BV(TWEN) | _BV(TWEA)));
-    if (s == 0xFF) return TWI_TIMEOUT;
-    if (s != (last ? TW_MR_DATA_NACK : TW_MR_DATA_ACK)) return stop(TWI_BUS_ERROR);
+  uint8_t e = begin(addr7, reg);
+  if (!e) e = step(GO | _BV(TWSTA), TW_REP_START);
+  if (!e) e = send((uint8_t)((addr7 << 1) | 1), TW_MR_SLA_ACK);
+  for (uint8_t i = 0; !e && i < n; i++) {
+    bool last = i + 1 == n;  // the last byte is NACKed
+    e = step(last ? GO : (uint8_t)(GO | _BV(TWEA)), last ? TW_MR_DATA_NACK : TW_MR_DATA_ACK);
     buf[i] = TWDR;
   }
-  return stop(TWI_OK);
+  return end(e);
 }
 #endif  // __AVR__

@@ -131,17 +131,24 @@ uint16_t error_http(uint8_t code) {
   return pgm_read_word(&error_status[code - 1]);
 }
 
+// The small records of the replies below. NOTE: static, so that those functions need no stack frame (about
+// 30 B of flash each); reply_fmt reads it before anything could format another reply (no ISR formats one).
+static uint8_t rec[3];
+
 void reply_error(Reply *r, uint8_t code) {
-  const uint8_t rec[2] = {code, code};
+  rec[0] = rec[1] = code;
   reply_fmt(r, PSTR("{\"err\":" F_U8 ",\"name\":\"" F_ERROR "\"}"), rec);
 }
 
 void reply_header(Reply *r, uint16_t status) {
-  reply_fmt(r, PSTR("Status: " F_U16 "\r\nContent-Type: application/json\r\n\r\n"), &status);
+  rec[0] = (uint8_t)status;
+  rec[1] = (uint8_t)(status >> 8);
+  reply_fmt(r, PSTR("Status: " F_U16 "\r\nContent-Type: application/json\r\n\r\n"), rec);
 }
 
 void reply_us(Reply *r, uint8_t sensor, const int16_t *mm, uint8_t n) {
-  reply_fmt(r, PSTR("{\"us\":" F_U8 ",\"mm\":["), &sensor);
+  rec[0] = sensor;
+  reply_fmt(r, PSTR("{\"us\":" F_U8 ",\"mm\":["), rec);
   for (uint8_t i = 0; i < n; i++) {
     if (i) reply_char(r, ',');
     if (mm[i] < 0) reply_pstr(r, PSTR("null"));
@@ -150,30 +157,27 @@ void reply_us(Reply *r, uint8_t sensor, const int16_t *mm, uint8_t n) {
   reply_pstr(r, PSTR("]}"));
 }
 
-void reply_move(Reply *r, uint8_t asked, uint8_t done, uint32_t ms, bool stopped) {
-  struct REPLY_RECORD {
-    uint8_t asked, done;
-    uint32_t ms;
-  } rec = {asked, done, ms};
-  reply_fmt(r, PSTR("{\"move\":" F_U8 ",\"done\":" F_U8 ",\"ms\":" F_U32), &rec);
-  reply_pstr(r, stopped ? PSTR(",\"stopped\":true}") : PSTR("}"));
+void reply_move(Reply *r, const GaitResult *g) {
+  reply_fmt(r, PSTR("{\"move\":" F_U8 ",\"done\":" F_U8 ",\"ms\":" F_U32), g);
+  reply_pstr(r, g->stopped ? PSTR(",\"stopped\":true}") : PSTR("}"));
 }
 
 void reply_servo(Reply *r, uint8_t servo, uint16_t us) {
-  struct REPLY_RECORD {
-    uint8_t servo;
-    uint16_t us;
-  } rec = {servo, us};
-  reply_fmt(r, PSTR("{\"servo\":" F_U8 ",\"us\":" F_U16 "}"), &rec);
+  rec[0] = servo;
+  rec[1] = (uint8_t)us;  // little-endian, as reply_fmt reads it
+  rec[2] = (uint8_t)(us >> 8);
+  reply_fmt(r, PSTR("{\"servo\":" F_U8 ",\"us\":" F_U16 "}"), rec);
 }
 
 void reply_console(Reply *r, uint8_t stored, uint8_t active) {
-  const uint8_t rec[2] = {stored, active};
+  rec[0] = stored;
+  rec[1] = active;
   reply_fmt(r, PSTR("{\"console\":" F_U8 ",\"active\":" F_U8 "}"), rec);
 }
 
 void reply_stop(Reply *r, bool was_moving) {
-  reply_fmt(r, PSTR("{\"stop\":true,\"was\":\"" F_GAIT "\"}"), &was_moving);
+  rec[0] = was_moving;
+  reply_fmt(r, PSTR("{\"stop\":true,\"was\":\"" F_GAIT "\"}"), rec);
 }
 
 void reply_imu(Reply *r, const ImuReading *m) {

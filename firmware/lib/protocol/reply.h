@@ -3,6 +3,7 @@
 #pragma once
 #include <stdint.h>
 #include <stdbool.h>
+#include "gait.h"
 #include "imu.h"
 
 struct Reply;
@@ -41,7 +42,7 @@ void reply_error(Reply *r, uint8_t code);                      // {"err":N,"name
 void reply_header(Reply *r, uint16_t status);
 
 void reply_us(Reply *r, uint8_t sensor, const int16_t *mm, uint8_t n);  // mm < 0: null
-void reply_move(Reply *r, uint8_t asked, uint8_t done, uint32_t ms, bool stopped);
+void reply_move(Reply *r, const GaitResult *g);
 void reply_servo(Reply *r, uint8_t servo, uint16_t us);
 void reply_console(Reply *r, uint8_t stored, uint8_t active);
 void reply_stop(Reply *r, bool was_moving);

@@ -13,8 +13,8 @@ static uint32_t next_start_ms;
 // NOTE: 16-bit, as every span measured from them stays far below 65 s; a wrapped one at worst waits
 // one more poll or keepalive period.
 static uint16_t last_accept_ms, client_since_ms, keepalive_ms;
-static int16_t client = NO_CLIENT;        // being read
-static int16_t move_client = NO_CLIENT;   // waiting for a deferred reply
+static int16_t client;        // being read (rest_init: NO_CLIENT)
+static int16_t move_client;   // waiting for a deferred reply
 static LineBuffer line;
 static char out[REST_REPLY_MAX];
 

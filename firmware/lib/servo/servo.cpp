@@ -2,6 +2,7 @@
 #include "servo.h"
 #include "config.h"
 #include "hal.h"
+#include <string.h>
 
 static const uint16_t servo_limits[SERVO_COUNT][2] PROGMEM = {
     {SERVO0_MIN_US, SERVO0_MAX_US},
@@ -67,17 +68,13 @@ uint16_t servo_pos_us(uint8_t i) {
 
 bool servo_reached(void) {
   bool all = true;
-  HAL_ATOMIC {
-    for (uint8_t i = 0; i < SERVO_COUNT; i++)
-      if (servo_pos[i] != servo_target[i]) all = false;
-  }
+  HAL_ATOMIC { all = memcmp((const void *)servo_pos, (const void *)servo_target, sizeof servo_target) == 0; }
   return all;
 }
 
 void servo_hold(void) {
-  HAL_ATOMIC {
-    for (uint8_t i = 0; i < SERVO_COUNT; i++) servo_target[i] = servo_pos[i];
-  }
+  // NOTE: one block copy (the ISR is held off meanwhile), shorter than the element loop on volatile words.
+  HAL_ATOMIC { memcpy((void *)servo_target, (const void *)servo_pos, sizeof servo_target); }
 }
 
 void servo_frame(void) {

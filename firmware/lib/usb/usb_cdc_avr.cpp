@@ -41,13 +41,28 @@ static const uint8_t config_desc[CONFIG_LEN] PROGMEM = {
     7, 5, 0x80 | EP_TX, 0x02, LE16(EP_DATA_SIZE), 0};   // bulk IN
 
 static const uint8_t lang_desc[4] PROGMEM = {4, 3, LE16(0x0409)};  // English (US)
-// Strings as ASCII; sent as UTF-16LE (each byte followed by 0).
+// String descriptors as they go on the wire (USB 2.0 table 9-16): length, type 3, UTF-16LE text (C++11 u"").
+// NOTE: bLength leaves out the literal's terminating 0, which is stored but never sent.
+#define STRING_DESC(name, text) \
+  static const struct { uint8_t length, type; char16_t text_[sizeof(u"" text) / 2]; } name PROGMEM = \
+      {sizeof(u"" text), 3, u"" text}
 #if USB_VID == 0x2341
-static const char manufacturer[] PROGMEM = "Arduino LLC";  // what the Arduino core reports for this VID
+STRING_DESC(manufacturer, "Arduino LLC");  // what the Arduino core reports for this VID
 #else
-static const char manufacturer[] PROGMEM = USB_MANUFACTURER;
+STRING_DESC(manufacturer, USB_MANUFACTURER);
 #endif
-static const char product[] PROGMEM = USB_PRODUCT;
+STRING_DESC(product, USB_PRODUCT);
+
+// GET_DESCRIPTOR's answers: wValue (type << 8 | index), where, how long.
+struct Descriptor {
+  uint16_t value;
+  const void *data;
+  uint8_t length;
+};
+static const Descriptor descriptors[] PROGMEM = {
+    {0x0100, device_desc, sizeof device_desc},        {0x0200, config_desc, sizeof config_desc},
+    {0x0300, lang_desc, sizeof lang_desc},            {0x0301, &manufacturer, sizeof manufacturer - 2},
+    {0x0302, &product, sizeof product - 2}};
 
 // CDC line coding (PSTN 1.2 table 17): rate (LE32), stop bits, parity, data bits. The rate means nothing
 // to us except the 1200-baud touch; the host reads back what it set.
@@ -83,13 +98,10 @@ static bool ep0_put(uint8_t b) {
   return true;
 }
 
-// n bytes from flash; widen sends each as UTF-16LE.
-static bool ep0_put_flash(const uint8_t *p, uint8_t n, bool widen) {
-  while (n--) {
-    if (!ep0_put(pgm_read_byte(p++))) return false;
-    if (widen && !ep0_put(0)) return false;
+// n bytes from flash.
+static void ep0_put_flash(const uint8_t *p, uint8_t n) {
+  while (n-- && ep0_put(pgm_read_byte(p++))) {
   }
-  return true;
 }
 
 // Ends an IN data stage: the partial packet, or a zero-length one when the host asked for more than
@@ -139,7 +151,7 @@ struct Setup {
 };
 
 // One SETUP on endpoint 0 (USENUM = 0); returns false to stall.
-static bool ep0_setup(void) {
+static bool __attribute__((noinline)) ep0_setup(void) {
   Setup s;
   uint8_t *p = (uint8_t *)&s;
   for (uint8_t i = 0; i < sizeof s; i++) p[i] = UEDATX;
@@ -179,21 +191,15 @@ static bool ep0_setup(void) {
         UDADDR = s.value_lo & 0x7F;
         if (ep0_status() && ep0_wait(_BV(TXINI), _BV(RXSTPI))) UDADDR |= _BV(ADDEN);
         return true;
-      case 6:                       // GET_DESCRIPTOR
-        if (s.value_hi == 1) {
-          ep0_put_flash(device_desc, sizeof device_desc, false);
-        } else if (s.value_hi == 2) {
-          ep0_put_flash(config_desc, sizeof config_desc, false);
-        } else if (s.value_hi == 3 && s.value_lo == 0) {
-          ep0_put_flash(lang_desc, sizeof lang_desc, false);
-        } else if (s.value_hi == 3 && s.value_lo <= 2) {
-          const char *str = s.value_lo == 1 ? manufacturer : product;
-          uint8_t n = (uint8_t)strlen_P(str);
-          if (ep0_put((uint8_t)(2 + 2 * n)) && ep0_put(3)) ep0_put_flash((const uint8_t *)str, n, true);
-        } else {
-          return false;             // device qualifier (a full-speed device stalls it), other speed, ...
-        }
+      case 6: {                     // GET_DESCRIPTOR
+        // NOTE: a device qualifier (a full-speed device stalls it), other speed, ...: not in the table.
+        uint16_t value = (uint16_t)(s.value_hi << 8 | s.value_lo);
+        const Descriptor *d = descriptors;
+        while (pgm_read_word(&d->value) != value)
+          if (++d == descriptors + sizeof descriptors / sizeof descriptors[0]) return false;
+        ep0_put_flash((const uint8_t *)pgm_read_ptr(&d->data), pgm_read_byte(&d->length));
         break;
+      }
       case 8:                       // GET_CONFIGURATION
         ep0_put(configured);
         break;

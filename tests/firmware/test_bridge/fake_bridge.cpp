@@ -1,20 +1,14 @@
 // fake_bridge: see fake_bridge.h.
 #include "fake_bridge.h"
+#include "bridge.h"
 #include "hal_host.h"
 
-uint16_t crc_mcrf4xx(const uint8_t *p, size_t n) {
-  uint16_t crc = 0xFFFF;
-  for (size_t i = 0; i < n; i++) {
-    crc ^= p[i];
-    for (int b = 0; b < 8; b++) crc = (crc & 1) ? (uint16_t)((crc >> 1) ^ 0x8408) : (uint16_t)(crc >> 1);
-  }
-  return crc;
-}
-
+// NOTE: the firmware's CRC (bridge_crc), not a second one: test_bridge checks it against the CRC's definition
+// and the fact sheet's packets, byte for byte.
 std::vector<uint8_t> frame(uint8_t index, const std::vector<uint8_t> &payload) {
   std::vector<uint8_t> f = {0xFF, index, (uint8_t)(payload.size() >> 8), (uint8_t)payload.size()};
   f.insert(f.end(), payload.begin(), payload.end());
-  uint16_t crc = crc_mcrf4xx(f.data(), f.size());
+  uint16_t crc = bridge_crc(f.data(), (uint16_t)f.size(), 0xFFFF);
   f.push_back((uint8_t)(crc >> 8));
   f.push_back((uint8_t)crc);
   return f;
@@ -50,7 +44,7 @@ void FakeBridge::on_bytes(const uint8_t *p, uint16_t n) {
     if (rx_.size() < 4) continue;
     size_t len = (size_t)rx_[2] << 8 | rx_[3];
     if (rx_.size() < 4 + len + 2) continue;
-    uint16_t crc = crc_mcrf4xx(rx_.data(), 4 + len);
+    uint16_t crc = bridge_crc(rx_.data(), (uint16_t)(4 + len), 0xFFFF);
     uint16_t got = (uint16_t)(rx_[4 + len] << 8 | rx_[5 + len]);
     std::vector<uint8_t> payload(rx_.begin() + 4, rx_.begin() + 4 + (long)len);
     uint8_t index = rx_[1];

@@ -1,7 +1,11 @@
-// fake_bridge: the Linux side of the Bridge for native tests, following bridge.py's packet.py
+// fake_bridge: the test double of the Bridge's Linux side for the native tests, following bridge.py's packet.py
 // (expected index 999 until an "XX" packet resyncs it, the cached reply re-sent for a repeated
 // index, replies stamped with the request's index) and the socket commands of sockets.py.
 // Before `run-bridge` is typed, bytes go to a shell. Faults can be injected per reply.
+// NOTE: the one Linux side is host_sdk's twin/bridge.py: the twin and the HIL suite run the real ELF against it.
+// This double exists for what that one cannot give: the firmware's modules on the host in simulated time, with
+// replies dropped, corrupted, duplicated or refused on demand. It frames with the firmware's own codec
+// (bridge_crc), so the packet format is written once on this side; only packet.py's rules above are modelled.
 #pragma once
 #include <stdint.h>
 #include <map>
@@ -9,7 +13,6 @@
 #include <vector>
 
 std::vector<uint8_t> frame(uint8_t index, const std::vector<uint8_t> &payload);  // packet bytes
-uint16_t crc_mcrf4xx(const uint8_t *p, size_t n);  // reference, bit by bit
 
 struct FakeClient {
   std::string to_sketch;    // what the HTTP side sent, not yet read by the sketch

@@ -34,6 +34,17 @@ class Link : public ::testing::Test {
   }
 };
 
+// CRC-16/MCRF4XX by its definition (reflected polynomial 0x8408, initial 0xFFFF, no final XOR), bit by bit:
+// the reference the firmware's byte-wise formula is checked against (the fake bridge uses the firmware's).
+static uint16_t crc_mcrf4xx(const uint8_t *p, size_t n) {
+  uint16_t crc = 0xFFFF;
+  for (size_t i = 0; i < n; i++) {
+    crc ^= p[i];
+    for (int b = 0; b < 8; b++) crc = (crc & 1) ? (uint16_t)((crc >> 1) ^ 0x8408) : (uint16_t)(crc >> 1);
+  }
+  return crc;
+}
+
 TEST(Crc, CheckValueAndAvrFormula) {
   const uint8_t check[] = "123456789";
   EXPECT_EQ(bridge_crc(check, 9, 0xFFFF), 0x6F91);
@@ -47,7 +58,7 @@ TEST(Crc, CheckValueAndAvrFormula) {
   }
 }
 
-TEST(Frame, WorkedPacketsOfTheFactSheet) {
+TEST(Frame, WorkedPacketsOfTheFactSheet) {  // known answers (docs/bridge.md): the codec of both sides
   EXPECT_EQ(frame(0, {'X', 'X', 'X', 'X', 'X'}), hex("FF 00 00 05 58 58 58 58 58 7F F9"));
   EXPECT_EQ(frame(0, {'X', 'X', '1', '0', '0'}), hex("FF 00 00 05 58 58 31 30 30 A2 71"));
   EXPECT_EQ(frame(0, {0, '1', '6', '1'}), hex("FF 00 00 04 00 31 36 31 BD BF"));

@@ -38,7 +38,8 @@ static uint16_t test_exec(uint8_t origin, const LineBuffer *line, uint8_t state,
 static bool test_done(Reply *r) {
   if (!move_finished) return false;
   move_finished = false;
-  reply_move(r, 1, 0, 410, true);
+  const GaitResult g = {1, 0, 410, true};
+  reply_move(r, &g);
   return true;
 }
 

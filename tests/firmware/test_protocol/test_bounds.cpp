@@ -187,7 +187,10 @@ TEST(Replies, StatusStopConsoleHeader) {
   EXPECT_EQ(render([](Reply *r) { reply_stop(r, true); }), "{\"stop\":true,\"was\":\"moving\"}");
   EXPECT_EQ(render([](Reply *r) { reply_stop(r, false); }), "{\"stop\":true,\"was\":\"idle\"}");
   EXPECT_EQ(render([](Reply *r) { reply_console(r, 1, 0); }), "{\"console\":1,\"active\":0}");
-  EXPECT_EQ(render([](Reply *r) { reply_move(r, 2, 0, 410, true); }),
+  EXPECT_EQ(render([](Reply *r) {
+              const GaitResult g = {2, 0, 410, true};
+              reply_move(r, &g);
+            }),
             "{\"move\":2,\"done\":0,\"ms\":410,\"stopped\":true}");
   EXPECT_EQ(render([](Reply *r) { reply_header(r, 409); }),
             "Status: 409\r\nContent-Type: application/json\r\n\r\n");

@@ -72,7 +72,10 @@ TEST_F(ConsoleTest, DeferredReplyComesLater) {
   type("MOVE,0,0,0,0,100,1\nSTOP\n");
   poll_all();
   EXPECT_EQ(output, "{\"stop\":true,\"was\":\"idle\"}\n");
-  console_send(&c, [](Reply *r) { reply_move(r, 1, 0, 410, true); });
+  console_send(&c, [](Reply *r) {
+    const GaitResult g = {1, 0, 410, true};
+    reply_move(r, &g);
+  });
   EXPECT_EQ(output, "{\"stop\":true,\"was\":\"idle\"}\n{\"move\":1,\"done\":0,\"ms\":410,\"stopped\":true}\n");
 }
 

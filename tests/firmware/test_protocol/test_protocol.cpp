@@ -48,7 +48,8 @@ static std::string format(const std::string &command, const std::string &data) {
     for (size_t i = 1; i < d.size(); i++) mm.push_back(d[i] == "-" ? -1 : (int16_t)num(i));
     reply_us(&r, (uint8_t)num(0), mm.data(), (uint8_t)mm.size());
   } else if (command == "MOVE") {
-    reply_move(&r, (uint8_t)num(0), (uint8_t)num(1), (uint32_t)num(2), d.size() > 3 && d[3] == "stopped");
+    const GaitResult g = {(uint8_t)num(0), (uint8_t)num(1), (uint32_t)num(2), d.size() > 3 && d[3] == "stopped"};
+    reply_move(&r, &g);
   } else if (command == "SERVO") {
     reply_servo(&r, (uint8_t)num(0), (uint16_t)num(1));
   } else if (command == "IMU") {
