@@ -282,3 +282,18 @@ def test_replay_in_the_window_runs_the_recorded_motions(tmp_path):
     # same motions, scans and seed as the simulated run: the same estimate
     np.testing.assert_allclose(d["est_route"], np.array(ctl.est_route)[:, :2])
     g.close()
+
+
+def test_a_re_saved_scene_keeps_its_wall_materials_and_temperature(tmp_path):
+    from isas_crawler.sim import SCENES_DIR
+    slanted = load_scene(SCENES_DIR / "slanted.json")
+    assert slanted.materials[1] == "rough" and slanted.temperature_c == 24.0
+    g = new_logic(tmp_path, scene=slanted)
+    draw_wall(g, (0.3, 1.2), (0.5, 1.2), (0.5, 1.4))  # a new wall: the scene's material
+    saved = load_scene(g.save_map())
+    assert [saved.wall_material(i) for i in range(3)] == ["smooth", "rough", "smooth"]
+    assert saved.material == slanted.material and saved.temperature_c == 24.0
+    assert json.loads((tmp_path / "scene.json").read_text())["walls"][1]["material"] == "rough"
+    g.on_button("Clear")
+    g.on_button("Load Map")
+    assert load_scene(g.save_map(tmp_path / "again.json")).materials[:2] == [None, "rough"]

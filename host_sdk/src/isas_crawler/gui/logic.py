@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..acoustics import DEFAULT_MATERIAL
 from ..calibration import default_calibration
 from ..runlog import RunLog
 from ..sim import Scene, SceneError, load_scene, save_scene
@@ -68,6 +69,11 @@ class GuiLogic:
         self.start = (0.3, 0.3, 0.0)
         self.scene_name = "edited"
         self.scene_extra: dict = {}
+        # the acoustics of the loaded scene, kept through a re-save: a material per wall (None: the scene's), the
+        # scene's material and air temperature (sim.Scene); a wall added in the editor has the scene's material
+        self.wall_materials: list = []
+        self.scene_material = DEFAULT_MATERIAL
+        self.scene_temperature_c = None
         self.queue: list[str] = []
         self.status = ""
         self.messages: list[str] = []  # every status line, oldest first (tests and the log read them)
@@ -157,6 +163,7 @@ class GuiLogic:
         self.pending.append([float(x), float(y)])
         if len(self.pending) >= self.vertices_per_wall:
             self.walls.append(self.pending)
+            self.wall_materials.append(None)
             self.say(f"wall {len(self.walls)} added ({len(self.pending)} vertices)")
             self.pending, self.adding = [], False
         else:
@@ -204,14 +211,17 @@ class GuiLogic:
     def _clear(self):
         if self.mode == "edit":
             self.walls, self.pending, self.adding = [], [], False
+            self.wall_materials = []
             self.say("scene cleared")
         else:
             self.queue.clear()
             self.say("motion queue cleared")
 
     def scene(self) -> Scene:
+        materials = (list(self.wall_materials) + [None] * len(self.walls))[:len(self.walls)]
         return Scene(self.scene_name, [np.asarray(w, float) for w in self.walls], tuple(self.start),
-                     dict(self.scene_extra))
+                     dict(self.scene_extra), materials=materials if any(materials) else [],
+                     material=self.scene_material, temperature_c=self.scene_temperature_c)
 
     def save_map(self, path=None) -> Path | None:
         p = Path(path or self.map_file)
@@ -243,6 +253,10 @@ class GuiLogic:
         self.start = tuple(float(v) for v in scene.start)
         self.scene_name = scene.name
         self.scene_extra = dict(scene.extra)
+        self.wall_materials = [scene.materials[i] if i < len(scene.materials) else None
+                               for i in range(len(scene.walls))]
+        self.scene_material = scene.material
+        self.scene_temperature_c = scene.temperature_c
         self.pending, self.adding = [], False
 
     def _fit_editor(self):
