@@ -51,7 +51,8 @@ def test_imu_absent_or_stuck_is_a_clear_error_in_bounded_time(clean):
 
 
 def test_a_resting_twin_feels_gravity(twin):
-    # The world gives the IMU a level body at rest: 1 g on z, no rotation but the z gyro's noise, 25 °C.
+    # The world gives the IMU a level body at rest: 1 g on z, no rotation but the z gyro's offset (the part's
+    # zero-rate output, physics.Gyro) and noise, 25 °C.
     from isas_crawler.twin.world import GYRO_NOISE, POLL_SIM_S
     twin.world.release_imu()                 # an earlier test may have held values set by hand
     code, body, _ = get(twin, "imu")
@@ -60,7 +61,7 @@ def test_a_resting_twin_feels_gravity(twin):
     assert (body["gx_cdps"], body["gy_cdps"]) == (0, 0)
     # a poll's noise, N(0, GYRO_NOISE² · span), spread over its span of about POLL_SIM_S; two may overlap
     sigma_cdps = 100 * math.degrees(GYRO_NOISE) / math.sqrt(POLL_SIM_S / 2)
-    assert abs(body["gz_cdps"]) < 5 * sigma_cdps, body
+    assert abs(body["gz_cdps"] - 100 * math.degrees(twin.world.gyro.offset)) < 5 * sigma_cdps + 1, body
     assert abs(body["temp_cC"] - 2500) <= 1
 
 
@@ -96,7 +97,9 @@ def test_imu_yaw_sums_the_z_rate_while_the_gait_runs(clean):
 def test_imu_yaw_after_a_turn_in_the_twin_is_the_turn(clean):
     """With the world's own gyro (each poll's rotation handed to the rig as a z-rate segment, played a poll late
     in simulated time), the firmware's sum over the gait and its settling is the MOVE's true turn: to the 10 ms
-    sampling of the segments' edges without the gyro's noise, and within that noise with it."""
+    sampling of the segments' edges without the gyro's noise, and within that noise with it, once the SDK has
+    taken off the zero-rate offset it read at rest (motion_model.GyroZero; the part's offset, physics.Gyro)."""
+    from isas_crawler.motion_model import GyroZero
     twin = clean
     twin.world.release_imu()
     crawler = Crawler.connect(twin.url, password=twin.password, timeout=10)
@@ -106,11 +109,16 @@ def test_imu_yaw_after_a_turn_in_the_twin_is_the_turn(clean):
         for gyro_noise in (0.0, noise):
             twin.world.gyro_noise = gyro_noise
             for name in ("turn_left", "turn_right", "forward", "step_right"):
+                twin.world.gyro_noise = 0.0  # the offset alone, read at rest (the noise of a read: not this test's)
+                settled(twin)
+                zero = GyroZero()
+                zero.rest(crawler.imu())
+                twin.world.gyro_noise = gyro_noise
                 before = twin.world.true_pose[2]
                 result = crawler.walk(name)
                 true_turn = float(kinematics.wrap(twin.world.wait_idle()[2] - before))
                 settled(twin)
-                turn = crawler.imu().turn
+                turn = zero.correct(crawler.imu().turn, result.duration)
                 errors.append((name, gyro_noise, math.degrees(turn - true_turn)))
                 allowed = math.radians(0.1) + 0.02 * abs(true_turn) + 4 * gyro_noise * math.sqrt(result.duration)
                 assert abs(turn - true_turn) < allowed, errors

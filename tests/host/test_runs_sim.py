@@ -218,13 +218,15 @@ def test_gui_refuses_clearly_without_a_display_or_with_bad_options(tmp_path, mon
 
 def test_sim_with_the_gyro_from_the_command_line_and_a_firmware_without_it(tmp_path, capsys):
     from isas_crawler.cli import main
+    from isas_crawler.motion_model import GYRO_REST_READS
     from isas_crawler.readings import ImuReading
 
     assert main(["sim", "--steps", "6", "--particles", "20", "--gyro", "--out", str(tmp_path)]) == 0
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["gyro"] is True and m["steps"] == 6
     imu_commands = [r for r in read_runlog(tmp_path / "run.jsonl") if r["type"] == "command" and r["line"] == "IMU"]
-    assert len(imu_commands) == 6  # one IMU read after each MOVE's scan
+    # at every rest (the start and after each scan) GYRO_REST_READS reads for the zero rate, then the MOVE's turn
+    assert len(imu_commands) == 7 * GYRO_REST_READS + 6
 
     class OldFirmware(SimCrawler):  # an IMU reply from before the firmware summed the z rate
         def imu(self):

@@ -224,9 +224,12 @@ def test_sim_crawler_walking_into_a_wall_stops_there_and_can_turn_and_back_off(t
 
 
 def test_sim_crawler_measured_turn_is_the_true_turn_plus_gyro_noise_from_its_own_stream():
+    from isas_crawler.physics import Physics
     s = sim.load_scene(sim.default_scene_path())
-    c = sim.SimCrawler(s, seed=3)
-    plain = sim.SimCrawler(s, seed=3, gyro_sigma=0.0)  # same world stream: the gyro's draws never touch it
+    world = Physics().without("gyro")  # the gyro's offset and scale: the next test
+    c = sim.SimCrawler(s, seed=3, physics=world)
+    plain = sim.SimCrawler(s, seed=3, gyro_sigma=0.0, physics=world)  # same world stream: the gyro's draws never
+    # touch it
     errors = []
     for k in range(400):
         name = ("turn_left", "forward", "turn_right", "backward")[k % 4]
@@ -249,6 +252,32 @@ def test_sim_crawler_measured_turn_is_the_true_turn_plus_gyro_noise_from_its_own
         sim.SimCrawler(s, seed=1, gyro_sigma=-1.0)
 
 
+def test_the_physical_gyro_reads_every_movement_off_by_the_runs_offset_and_scale():
+    from isas_crawler.limits import IMU_YAW_SETTLE_MS
+    from isas_crawler.physics import Gyro, GyroErrors, Physics
+    s = sim.load_scene(sim.default_scene_path())
+    a, b = Gyro(GyroErrors(), 10), Gyro(GyroErrors(), 10)
+    assert (a.offset, a.scale) == (b.offset, b.scale) != (Gyro(GyroErrors(), 11).offset, Gyro(GyroErrors(), 11).scale)
+    assert Gyro(None, 10).measure(0.3, 4.0) == 0.3 and Gyro(None, 10).offset == 0.0  # the ideal gyro
+    still = Gyro(GyroErrors(offset_walk=0.0), 10)
+    assert still.measure(0.3, 4.0) == pytest.approx(0.3 * (1 + still.scale) + 4.0 * still.offset, abs=1e-15)
+    c = sim.SimCrawler(s, seed=10, gyro_sigma=0.0)  # the physical world, its noise off to see the offset alone
+    ideal = sim.SimCrawler(s, seed=10, gyro_sigma=0.0, physics=Physics().without("gyro"))
+    assert "gyro" in ideal.physics.describe() and "gyro" not in c.physics.describe()
+    for name in ("turn_left", "forward", "turn_left"):
+        before = c.true_pose[2]
+        offset = c.gyro.offset
+        result = c.walk(name)
+        ideal.walk(name)
+        true_turn = (c.true_pose[2] - before + math.pi) % (2 * math.pi) - math.pi
+        summed = result.duration + IMU_YAW_SETTLE_MS / 1000  # the firmware sums past the gait
+        assert c.measured_turn == pytest.approx(true_turn * (1 + c.gyro.scale) + 0.5 * (offset + c.gyro.offset)
+                                                * summed, abs=1e-12)
+        assert abs(c.gyro.offset - offset) < math.radians(0.05)  # it wanders, slowly
+        assert ideal.measured_turn == pytest.approx(true_turn, abs=1e-12)
+    assert np.array_equal(c.true_path, ideal.true_path)  # the gyro's errors leave the walk alone
+
+
 def test_sim_imu_reply_carries_the_measured_turn_and_older_replies_have_none():
     from isas_crawler.readings import ImuReading
 
@@ -260,3 +289,28 @@ def test_sim_imu_reply_carries_the_measured_turn_and_older_replies_have_none():
     assert reading.turn == pytest.approx(c.measured_turn, abs=math.radians(0.005))
     old = {k: 0 for k in ("ax_mg", "ay_mg", "az_mg", "gx_cdps", "gy_cdps", "gz_cdps", "temp_cC")}
     assert ImuReading.from_reply(old).turn is None  # a firmware before the yaw sum
+
+
+def test_the_sdk_reads_the_gyro_offset_at_rest_and_takes_it_off_each_turn():
+    from isas_crawler.motion_model import GYRO_REST_READS, GyroZero
+    s = sim.load_scene(sim.default_scene_path())
+    c = sim.SimCrawler(s, seed=10, gyro_sigma=0.0)
+    assert abs(c.gyro.offset) > math.radians(0.3)  # this run's part is well off zero
+    zero = GyroZero()
+    for _ in range(4 * GYRO_REST_READS):
+        zero.rest(c.imu())  # at rest: the IMU's z rate is the offset and its noise (0.2 °/s a read)
+    assert zero.rate == pytest.approx(c.gyro.offset, abs=4 * math.radians(0.2) / math.sqrt(4 * GYRO_REST_READS))
+    before = c.true_pose[2]
+    result = c.walk("turn_left")
+    true_turn = (c.true_pose[2] - before + math.pi) % (2 * math.pi) - math.pi
+    raw = c.imu().turn
+    assert abs(raw - true_turn) > math.radians(1.0)  # the firmware's sum holds the offset over gait and settling
+    corrected = zero.correct(raw, result.duration)
+    assert corrected == pytest.approx(true_turn * (1 + c.gyro.scale), abs=math.radians(0.4))
+    # the estimate follows a wander: an exponential mean over the last window of reads
+    z = GyroZero(window=50)
+    for v in [0.0] * 200 + [0.01] * 200:
+        z.rest(v)
+    assert z.rate == pytest.approx(0.01, rel=0.03)  # e^-4 of the old value left
+    with pytest.raises(ValueError, match="finite"):
+        z.rest(math.nan)

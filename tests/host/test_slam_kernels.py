@@ -53,8 +53,9 @@ def test_scan_update_matches_reference(mode, n_beams):
         z[::3] = np.nan  # no echo
         z[1] = 1.5  # beyond max range: no echo too
     prob = q_to_probability()
-    # the default model (its multipath guard fires often on these random maps) and one without the guard
-    for model in (SensorModel(), SensorModel(l_guard=0.0)):
+    # the default model (its multipath guard fires often on these random maps), one without the guard, and one
+    # that carves free space only near the axis (carve_cone, narrower than the beams' 15°)
+    for model in (SensorModel(), SensorModel(l_guard=0.0), SensorModel(l_guard=0.0, carve_cone=math.radians(6))):
         params = model.vector()
         m_k, m_r = to_tiles(maps), maps.copy()
         l_k, l_r = np.zeros(n), np.zeros(n)
@@ -65,7 +66,7 @@ def test_scan_update_matches_reference(mode, n_beams):
         assert np.all(tile_flags(m_k, g.height, g.width) >= exact) and exact.sum() > 0
         m_k = from_tiles(m_k, g.height, g.width)
         assert np.array_equal(m_k, m_r)
-        assert (m_k != maps).sum() > (50 if model.l_guard == 0 else 10) * n_beams  # the cones really changed cells
+        assert (m_k != maps).sum() > (50 if model.l_guard == 0 and not model.carve_cone else 10) * n_beams  # changed
         np.testing.assert_allclose(l_k, l_r, rtol=1e-12, atol=1e-12)
         if mode == MODE_MAP_ONLY:
             assert np.all(l_k == 0.0)
@@ -464,3 +465,22 @@ def test_a_scratch_too_small_for_the_cone_is_refused_not_overrun():
         K.beam_update_into(cells, g.geometry, pose, 1.0, 0.0, beam, 6.0, model, np.empty((g.height, 6), np.int64),
                            cells)
     K.beam_update_into(cells, g.geometry, pose, 1.0, 0.0, beam, 6.0, model, K.scratch(g.geometry), cells)
+
+
+def test_carve_cone_carves_free_space_only_near_the_axis():
+    g = GridSpec.around(0.0, 0.0, 3.0, 0.02)
+    beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=math.radians(30), max_range=2.0)], NOISE)[0]
+    row = g.world_to_cell(0.0, 0.0)[0]
+    edge_row = g.world_to_cell(0.0, 0.6 * math.tan(math.radians(12)))[0]  # 12° off the axis at 0.6 m
+    _, c = g.world_to_cell(0.6, 0.0)
+    for carve, edge_free in ((0.0, True), (math.radians(10), False)):
+        model = SensorModel(carve_cone=carve)
+        tiles = to_tiles(np.zeros(g.shape, dtype=np.int8))
+        K.beam_update(tiles, g.geometry, np.zeros(3), beam, 0.9, arrays(model.vector(), MODE_MAP_ONLY))
+        grid = from_tiles(tiles, g.height, g.width)
+        assert grid[row, c] < 0  # on the axis: free either way
+        assert (grid[edge_row, c] < 0) == edge_free
+        q = np.zeros(g.shape, dtype=np.int8)
+        R.beam_map_update(q, g.geometry, np.zeros(3), beam, 0.9, arrays(model.vector(), MODE_MAP_ONLY))
+        assert np.array_equal(q, grid)
+        assert grid.max() > 0  # the occupied band keeps the whole cone

@@ -11,15 +11,52 @@ import numpy as np
 
 from .calibration import MotionProfile
 from .kinematics import compose
+from .limits import IMU_YAW_SETTLE_MS
 
 # The heading change of one movement as the IMU's z gyro, integrated over the movement, would measure it: an
 # assumed standard deviation, not a measured one. MPU-6050 at ±250 °/s: rate noise 0.005 °/s/√Hz (0.01° over a
-# 4 s gait), a zero-rate offset left after an at-rest calibration of some 0.05 °/s (0.2° over 4 s), a scale error
-# of about 1 % (0.17° of a 17° turn): together about 0.3° per movement, against 1.3° (forward) to 4.6° (step right)
-# of the gait's own heading spread. The firmware sums the z rate over a MOVE (IMU's yaw_cdeg, Crawler.imu().turn);
+# 4 s gait), a zero-rate offset left after the at-rest calibration (GyroZero) of some 0.05 °/s (0.2° over 4 s), a
+# scale error of about 1 % (0.17° of a 17° turn): together about 0.3° per movement, against 1.3° (forward) to 4.6°
+# (step right) of the gait's own heading spread. The firmware sums the z rate over a MOVE (IMU's yaw_cdeg,
+# Crawler.imu().turn);
 # SimCrawler.measured_turn simulates that sum.
 GYRO_TURN_SIGMA = math.radians(0.3)
 GYRO_STREAM = 11  # the gyro's noise: random stream [seed, GYRO_STREAM], apart from the world's motion draws
+GYRO_REST_READS = 5  # IMU reads at rest after each scan, for the gyro's zero rate (GyroZero)
+GYRO_ZERO_WINDOW = 20  # rests: the zero rate is the mean of about this many, so it follows a slow wander
+
+
+class GyroZero:
+    """The gyro's zero-rate offset, measured at rest, and each movement's turn corrected by it.
+
+    The MPU-6050's zero-rate output is up to ±20 °/s off (its datasheet), and the firmware sums the raw z rate
+    over a MOVE and IMU_YAW_SETTLE_MS past it: uncorrected, a 1 °/s offset adds 4° to every 4 s gait. The crawler
+    stands still while it scans, so the z rate the IMU reports then is the offset (plus noise): `rest(reading)`
+    takes one IMU reading at rest (readings.ImuReading), the estimate is their mean, weighted towards the last
+    GYRO_ZERO_WINDOW rests' reads (an exponential mean once that many have come, so a slow wander of the offset,
+    the board warming, is followed); `correct(turn, duration)` takes the offset's integral over the movement's
+    duration and its settling off the measured turn. What is left (the estimate's error, the scale error) is the
+    motion model's GYRO_TURN_SIGMA."""
+
+    def __init__(self, window: int = GYRO_ZERO_WINDOW * GYRO_REST_READS):
+        if int(window) < 1:
+            raise ValueError(f"window must be >= 1 reading, got {window!r}")
+        self.window = int(window)
+        self.n = 0
+        self.rate = 0.0  # rad/s: the offset's estimate (0 until a reading came)
+
+    def rest(self, reading) -> None:
+        """One IMU reading taken at rest (an ImuReading, or a z rate in rad/s)."""
+        gz = float(reading.gyro[2]) if hasattr(reading, "gyro") else float(reading)
+        if not math.isfinite(gz):
+            raise ValueError(f"the z rate must be finite, got {gz!r}")
+        self.n += 1
+        self.rate += (gz - self.rate) / min(self.n, self.window)
+
+    def correct(self, turn: float, duration_s: float) -> float:
+        """The movement's turn (rad) less the offset over the time the firmware summed it (the MOVE's duration s
+        plus IMU_YAW_SETTLE_MS)."""
+        return turn - self.rate * (max(duration_s, 0.0) + IMU_YAW_SETTLE_MS / 1000.0)
 
 
 def cov_sqrt(cov) -> np.ndarray:

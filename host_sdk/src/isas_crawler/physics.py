@@ -1,5 +1,5 @@
-"""The physical world: HC-SR04 acoustics (acoustics.py) and walking errors (walking.py), one object for
-SimCrawler, `crawler sim` and the twin's world.
+"""The physical world: HC-SR04 acoustics (acoustics.py), walking errors (walking.py) and the z gyro's errors
+(GyroErrors), one object for SimCrawler, `crawler sim` and the twin's world.
 
 `Physics()` is everything on; `Physics.ideal()` is the world of earlier sessions (the nearest wall point in the
 cone plus the calibration's Gaussian noise; the profile's Gaussian step), kept for tests that need it and for the
@@ -19,40 +19,85 @@ from .acoustics import AcousticScene, SonarPhysics
 from . import walking
 from .walking import GaitBias, Walker, WalkingErrors, surface_seed
 
-EFFECTS = acoustics.EFFECTS + walking.EFFECTS
+GYRO_EFFECTS = ("gyro",)
+EFFECTS = acoustics.EFFECTS + walking.EFFECTS + GYRO_EFFECTS
 SONAR_STREAM = 0x50A2  # the sonar's random stream [seed, SONAR_STREAM], apart from the walk's draws
 WALK_STREAM = 0x3A1C
+GYRO_BIAS_STREAM = 0x6B10  # the gyro's per-run offset, its wander and the scale error
+
+
+@dataclass(frozen=True)
+class GyroErrors:
+    """The MPU-6050's z gyro as a run meets it (InvenSense PS-MPU-6000A rev 3.4, ±250 °/s: zero-rate output
+    tolerance ±20 °/s, its variation over temperature ±20 °/s from -40 to 85 °C, sensitivity tolerance ±3 %): the
+    zero-rate offset (ZRO) of the part, which the firmware does not remove, so the SDK must measure it at rest
+    (motion_model.GyroZero); it wanders as the servos warm the board; and a scale error. All stay for the run, so
+    every movement's summed turn is off the same way. The filter's motion model (motion_model.GYRO_TURN_SIGMA,
+    0.3°) takes what is left as an independent error per movement; the world does not. The switch "gyro" turns
+    them off (the reading is the true rate or turn plus independent noise, the ideal world's gyro)."""
+    offset_sigma: float = math.radians(1.0)  # rad/s: the part's ZRO, N(0, σ) a run (typical parts, not the ±20 max)
+    offset_walk: float = math.radians(0.002)  # rad/s per √s: the ZRO's wander (warming)
+    scale_sigma: float = 0.01  # the run's scale error, 1 + N(0, σ)
+
+
+class Gyro:
+    """One run's z gyro (GyroErrors): measured turn = true · (1 + scale) + ∫ offset dt, the offset walking."""
+
+    def __init__(self, errors: GyroErrors | None, seed=None):
+        self.errors = errors
+        self.rng = np.random.default_rng([int(seed), GYRO_BIAS_STREAM] if isinstance(seed, (int, np.integer))
+                                         else None)
+        self.offset = float(self.rng.normal(0.0, errors.offset_sigma)) if errors else 0.0  # rad/s
+        self.scale = float(self.rng.normal(0.0, errors.scale_sigma)) if errors else 0.0
+
+    def advance(self, duration_s: float) -> float:
+        """Let duration_s pass: the offset walks on. Returns the offset's integral over that time (rad)."""
+        if self.errors is None or duration_s <= 0:
+            return 0.0
+        walked = self.offset + self.errors.offset_walk * math.sqrt(duration_s) * float(self.rng.normal())
+        integral = 0.5 * (self.offset + walked) * duration_s
+        self.offset = walked
+        return integral
+
+    def measure(self, turn: float, duration_s: float) -> float:
+        """The turn (rad) of a movement as the gyro sums it over duration_s (before its noise): the true turn
+        through the scale error plus the offset's integral."""
+        return turn * (1.0 + self.scale) + self.advance(duration_s)
 
 
 @dataclass(frozen=True)
 class Physics:
-    """Which physics the world has: sonar None = the ideal cone cast, walking None = the profile's Gaussian."""
+    """Which physics the world has: sonar None = the ideal cone cast, walking None = the profile's Gaussian,
+    gyro None = the measured turn is the true one plus independent noise."""
     sonar: SonarPhysics | None = field(default_factory=SonarPhysics)
     walking: WalkingErrors | None = field(default_factory=WalkingErrors)
+    gyro: GyroErrors | None = field(default_factory=GyroErrors)
 
     @classmethod
     def ideal(cls) -> "Physics":
-        return cls(None, None)
+        return cls(None, None, None)
 
     @property
     def is_ideal(self) -> bool:
-        return self.sonar is None and self.walking is None
+        return self.sonar is None and self.walking is None and self.gyro is None
 
     def without(self, *effects) -> "Physics":
-        """These effects off (names of acoustics.EFFECTS and walking.EFFECTS)."""
+        """These effects off (names of acoustics.EFFECTS, walking.EFFECTS and GYRO_EFFECTS)."""
         bad = [e for e in effects if e not in EFFECTS]
         if bad:
             raise ValueError(f"unknown physical effect(s) {', '.join(bad)}; known: {', '.join(EFFECTS)}")
         s = [e for e in effects if e in acoustics.EFFECTS]
         w = [e for e in effects if e in walking.EFFECTS]
         return Physics(self.sonar.without(*s) if self.sonar and s else self.sonar,
-                       self.walking.without(*w) if self.walking and w else self.walking)
+                       self.walking.without(*w) if self.walking and w else self.walking,
+                       None if "gyro" in effects else self.gyro)
 
     def describe(self) -> str:
         if self.is_ideal:
             return "ideal"
         off = [e for e in acoustics.EFFECTS if self.sonar is None or not getattr(self.sonar, e)]
         off += [e for e in walking.EFFECTS if self.walking is None or not getattr(self.walking, e)]
+        off += ["gyro"] if self.gyro is None else []
         return "physical" + (f" without {', '.join(off)}" if off else "")
 
 
@@ -106,4 +151,4 @@ def make_walker(scene, walking: WalkingErrors, seed=None) -> Walker:
     return Walker(walking, bias, rng)
 
 
-__all__ = ["Physics", "physics_from_options", "WorldSonar", "make_walker", "EFFECTS"]
+__all__ = ["Physics", "physics_from_options", "WorldSonar", "make_walker", "EFFECTS", "GyroErrors", "Gyro"]

@@ -88,16 +88,20 @@ def steps(records) -> list[dict]:
     """Group a run's records into SLAM steps: the motions since the previous scan, then the scan.
 
     Returns [{"motion": name, "count": n, "motions": [[name, n], ...], "ranges": [4 values],
-    "true_pose": [...] | None[, "imu": reply]}, ...]: "motion" and "count" are the last motion before the scan
-    (n its profile steps done), "motions" all of them in order; a scan before any motion is a step with motion None
-    (the initial scan); "imu", when the log has one, is the last IMU reply between the scan and the next motion
-    (Controller(gyro=True) reads the gyro's turn there).
+    "true_pose": [...] | None[, "ms": the MOVE replies' duration][, "imu": reply]}, ...]: "motion" and "count"
+    are the last motion before the scan (n its profile steps done), "motions" all of them in order; a scan before
+    any motion is a step with motion None (the initial scan); "imu", when the log has one, is the last IMU reply
+    between the scan and the next motion (Controller(gyro=True) reads the gyro's turn there), "imus" all of them
+    in order (the zero rate's reads at rest come first).
     """
-    out, motions, true_pose = [], [], None
+    out, motions, true_pose, ms = [], [], None, 0
     for r in records:
         if r["type"] == "reply" and r.get("line") == "IMU" and isinstance(r.get("reply"), dict) and out \
                 and not motions:
             out[-1]["imu"] = r["reply"]
+            out[-1].setdefault("imus", []).append(r["reply"])
+        elif r["type"] == "reply" and str(r.get("line", "")).startswith("MOVE") and isinstance(r.get("reply"), dict):
+            ms += r["reply"].get("ms", 0) if isinstance(r["reply"].get("ms", 0), (int, float)) else 0
         elif r["type"] == "motion":
             motions.append([r.get("name"), int(r.get("steps", r.get("done", 1)))])
         elif r["type"] == "pose" and r.get("kind") == "true":
@@ -105,6 +109,6 @@ def steps(records) -> list[dict]:
         elif r["type"] == "scan":
             name, count = motions[-1] if motions else (None, 0)
             out.append({"motion": name, "count": count, "motions": motions, "ranges": r["ranges"],
-                        "true_pose": true_pose})
-            motions = []
+                        "true_pose": true_pose, **({"ms": ms} if ms else {})})
+            motions, ms = [], 0
     return out

@@ -22,6 +22,7 @@ from .gait import commanded_trace, rest_us
 from .acoustics import DEFAULT_MATERIAL, MATERIALS
 from .jsonfile import read_json
 from .kinematics import BODY_RADIUS, CONTACT_STEP, compose, gait_displacement
+from .limits import IMU_YAW_SETTLE_MS
 from .motion_model import GYRO_STREAM, GYRO_TURN_SIGMA, cov_sqrt
 from .protocol import Command, decode_reply, error_reply, format_reply, parse_line
 from .robot import BaseCrawler
@@ -274,8 +275,9 @@ class SimCrawler(BaseCrawler):
     reading gets the calibration's sonar noise; readings are rounded to mm as the firmware reports them. The seed makes a run reproducible. The body is a disc of `body_radius`: a wall
     stops its translation at contact (move_with_contact), the rotation still happens; `contacts` counts the
     movements a wall stopped. `measured_turn` is the last MOVE's heading change as an integrated z gyro would
-    measure it (motion_model.GYRO_TURN_SIGMA), drawn from a random stream of its own, so reading it or not leaves the
-    true path of a seed as it was.
+    measure it: in the physical world through the run's zero-rate offset and scale error (physics.Gyro), which
+    the IMU reply's z rate at rest shows, plus noise of motion_model.GYRO_TURN_SIGMA, drawn from a random stream of
+    its own, so reading it or not leaves the true path of a seed as it was.
     """
 
     def __init__(self, scene: Scene, seed=None, calibration: Calibration | None = None,
@@ -318,10 +320,11 @@ class SimCrawler(BaseCrawler):
             self._sonar._cache.clear()
 
     def _make_world(self):
-        from .physics import WorldSonar, make_walker
+        from .physics import Gyro, WorldSonar, make_walker
         p = self.physics
         self._sonar = WorldSonar(self.scene, p.sonar, self.seed) if p.sonar is not None else None
         self._walker = make_walker(self.scene, p.walking, self.seed) if p.walking is not None else None
+        self.gyro = Gyro(p.gyro, self.seed)  # the run's gyro: offset (ZRO) and scale (none in the ideal world)
 
     @property
     def gait_bias(self):
@@ -365,8 +368,9 @@ class SimCrawler(BaseCrawler):
             return format_reply("MOVE", a[5], a[5], self._move(a))
         if w == "IMU":
             n = self._gyro_rng.normal  # the IMU's own stream: reading it leaves the world's draws alone
+            gz = math.degrees(self.gyro.offset) * 100  # cdps: at rest, the z rate is the gyro's offset
             return format_reply("IMU", *(int(round(v)) for v in (n(0, 5), n(0, 5), 1000 + n(0, 5), n(0, 20),
-                                                                 n(0, 20), n(0, 20), 2400 + n(0, 10),
+                                                                 n(0, 20), gz + n(0, 20), 2400 + n(0, 10),
                                                                  math.degrees(self.measured_turn) * 100)))
         if w == "STATUS":
             return format_reply("STATUS", {"fw": "sim", "up_ms": int((time.monotonic() - self._t0) * 1000),
@@ -411,7 +415,9 @@ class SimCrawler(BaseCrawler):
         for _ in range(n):
             trace = _movement_trace((b, f, k, lo, hi), tuple(self._us), self.calibration)
             ms += self._drive(trace, cov)
-        self.measured_turn = self._turn + float(self._gyro_rng.normal(0.0, self.gyro_sigma))
+        # the firmware sums the z rate over the gait and IMU_YAW_SETTLE_MS past it (an ideal gyro: the turn)
+        self.measured_turn = (self.gyro.measure(self._turn, ms / 1000.0 + IMU_YAW_SETTLE_MS / 1000.0)
+                              + float(self._gyro_rng.normal(0.0, self.gyro_sigma)))
         return int(round(ms))
 
     def _drive(self, trace, noise_sqrt) -> float:

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import CrawlerError
 from ..calibration import PROFILE_NAMES, default_calibration
+from ..motion_model import GYRO_REST_READS, GyroZero
 
 
 @dataclass
@@ -49,6 +50,7 @@ class Controller:
     def __init__(self, crawler, slam, calibration=None, truth=None, runlog=None, walls=None, gyro=False):
         self.crawler = crawler
         self.gyro = bool(gyro)  # after each one-step MOVE, FastSLAM gets the firmware's summed z rate (IMU turn)
+        self.gyro_zero = GyroZero()  # with gyro: the z rate's offset, read at rest after every scan
         self.slam = slam
         self.calibration = calibration or default_calibration()
         self.profiles = self.calibration.profiles
@@ -89,6 +91,7 @@ class Controller:
         t0 = time.monotonic()
         self._log("note", text="initial scan")
         ranges, truth = self._scan_and_log()
+        self._rest_gyro()
         self.slam.update(ranges)
         self.started = True
         self._record(None, ranges, truth)
@@ -129,7 +132,9 @@ class Controller:
             self._record(name, [None] * len(self.last_ranges or [0] * 4), self._true_pose(), updated=False)
             raise
         # the gyro's sum is read after the scan: the firmware sums IMU_YAW_SETTLE_MS past the gait
-        self._predict(profile, steps, self._measured_turn() if self.gyro and steps == 1 else None)
+        self._rest_gyro()
+        turn = self._measured_turn() if self.gyro and steps == 1 else None
+        self._predict(profile, steps, None if turn is None else self.gyro_zero.correct(turn, _duration(reply)))
         self.slam.update(ranges)
         self._record(name, ranges, truth)
         self.elapsed_s += time.monotonic() - t0
@@ -137,6 +142,17 @@ class Controller:
     def _predict(self, profile, steps, turn):
         for _ in range(steps):
             self.slam.predict(profile, turn=turn)
+
+    def _rest_gyro(self):
+        """With gyro: GYRO_REST_READS IMU readings while the crawler stands, for the z rate's offset (GyroZero);
+        an IMU that does not answer leaves the estimate as it was (a note in the log)."""
+        if not self.gyro:
+            return
+        try:
+            for _ in range(GYRO_REST_READS):
+                self.gyro_zero.rest(self.crawler.imu())
+        except CrawlerError as e:
+            self._log("note", text=f"no gyro zero rate at this rest: {e}")
 
     def _measured_turn(self):
         """The last MOVE's heading change from the IMU (rad); None, with a note in the log, from a firmware
@@ -235,6 +251,14 @@ def _range(reading):
         return None
     v = float(v)
     return None if math.isnan(v) else v
+
+
+def _duration(reply) -> float:
+    """A MOVE's duration (s) from its reply (MoveResult, or the reply's dict with "ms"); 0 when it has none."""
+    if isinstance(reply, dict):
+        ms = reply.get("ms")
+        return float(ms) / 1000.0 if isinstance(ms, (int, float)) else 0.0
+    return float(getattr(reply, "duration", 0.0) or 0.0)
 
 
 def _steps_done(reply, per_step: int) -> int:

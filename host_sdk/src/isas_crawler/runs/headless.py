@@ -199,11 +199,17 @@ class LogCrawler:
     def scan(self):
         step = self._steps[self._i]
         self._i += 1
+        self._imu_k = 0
         return step["ranges"]
 
     def imu(self) -> ImuReading:
-        """The IMU reply recorded after the scan just played (the gyro's turn of its motion)."""
-        reply = self._steps[max(self._i - 1, 0)].get("imu")
+        """The IMU replies recorded after the scan just played, in order (the reads at rest, then the gyro's turn of
+        its motion; a log with fewer replies than reads repeats its last)."""
+        step = self._steps[max(self._i - 1, 0)]
+        replies = step.get("imus") or ([step["imu"]] if step.get("imu") is not None else [])
+        k = getattr(self, "_imu_k", 0)
+        self._imu_k = k + 1
+        reply = replies[min(k, len(replies) - 1)] if replies else None
         if reply is None:
             raise ReplayError(f"step {self._i - 1}: the run log has no IMU reply after this scan (recorded without "
                               "--gyro?)")
@@ -213,7 +219,7 @@ class LogCrawler:
         nxt = self._steps[self._i]
         if nxt["motion"] != name:
             raise ReplayError(f"replay out of order: log has {nxt['motion']!r}, asked for {name!r}")
-        return {"done": nxt["count"]}
+        return {"done": nxt["count"], "ms": nxt.get("ms", 0)}
 
     def __getattr__(self, name):
         if name in ("forward", "backward", "turn_left", "turn_right", "step_left", "step_right"):

@@ -122,7 +122,8 @@ def _prior_metrics(task):
 # ---- ideal world against the physical one (docs/slam.md, "Physical world") ---------------------------------
 
 WORLD_SCENES = ("table", "slanted", "gap")  # scenes/NAME.json walked along scenes/NAME.route.json
-WORLDS = ("ideal", "physical", "physical, gait calibrated")
+WORLDS = ("ideal", "ideal, gyro", "physical", "physical, gyro", "physical, gait calibrated")
+DEFAULT_WORLDS = WORLDS[:4]  # the docs' table; "gait calibrated": --world-kinds
 CALIBRATION_SEED = 1000  # the calibration's own walk: never one of the table's seeds
 WORLD_COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "final_heading_error_deg", "max_heading_error_deg",
                  "map_strict_accuracy", "map_accuracy", "map_wall_recall", "map_free_outside")
@@ -151,16 +152,21 @@ def _world_metrics(args):
     from ..physics import Physics, physics_from_options
     scene_name, world, seed, particles, model, off = args
     scene, route = _scene_and_route(scene_name)
-    physics = Physics.ideal() if world == "ideal" else physics_from_options(off=off)
-    fcal = world_calibration(scene_name, physics) if world == WORLDS[2] else None
+    physics = Physics.ideal() if world.startswith("ideal") else physics_from_options(off=off)
+    fcal = world_calibration(scene_name, physics) if world.endswith("gait calibrated") else None
     return run_experiment(scene, route, particles, seed, physics=physics, filter_calibration=fcal,
-                          model=model).metrics
+                          model=model, gyro=world.endswith("gyro")).metrics
 
 
-def run_worlds(seeds=10, first_seed=0, scenes=WORLD_SCENES, worlds=WORLDS, particles=1000, jobs=None, model=None,
-               physics_off="", progress=None):
-    """One row per scene and world: medians (and the worst) over the seeds of the experiment in the ideal world,
-    in the physical world with the default calibration, and in the physical world with the gait calibrated there."""
+def run_worlds(seeds=10, first_seed=0, scenes=WORLD_SCENES, worlds=DEFAULT_WORLDS, particles=1000, jobs=None,
+               model=None, physics_off="", progress=None):
+    """One row per scene and world (WORLDS): medians (and the worst) over the seeds of the experiment in the ideal
+    world and in the physical one, each without and with the gyro (the filter gets every movement's turn as the
+    IMU summed it, less the offset read at rest: run_experiment's gyro), or in the physical world with the gait
+    calibrated there."""
+    bad = [w for w in worlds if w not in WORLDS]
+    if bad:
+        raise ValueError(f"unknown world(s) {', '.join(bad)}; known: {'; '.join(WORLDS)}")
     progress = progress or (lambda m: print(m, file=sys.stderr, flush=True))
     rows = []
     for sc in scenes:
@@ -169,7 +175,8 @@ def run_worlds(seeds=10, first_seed=0, scenes=WORLD_SCENES, worlds=WORLDS, parti
             per_seed = _sweep(_world_metrics, [(sc, w, s, particles, model, physics_off)
                                                for s in range(first_seed, first_seed + seeds)], jobs, None, None,
                               progress)
-            row = {"scene": sc, "world": w + (f" without {physics_off}" if physics_off and w != "ideal" else ""),
+            row = {"scene": sc, "world": w + (f" without {physics_off}" if physics_off and not w.startswith("ideal")
+                                              else ""),
                    "particles": particles, "seeds": seeds, "first_seed": first_seed,
                    "steps": per_seed[0]["steps"]}
             for c in WORLD_COLUMNS:
@@ -271,6 +278,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", default=",".join(WORLD_SCENES), help="--worlds: scene names (scenes/NAME.json)")
     ap.add_argument("--physics-off", default="", metavar="EFFECT[,EFFECT]",
                     help="--worlds: physical effects switched off (physics.EFFECTS)")
+    ap.add_argument("--world-kinds", default=";".join(DEFAULT_WORLDS), metavar="KIND[;KIND]",
+                    help=f"--worlds: the rows of each scene, ';'-separated, from: {'; '.join(WORLDS)}")
     a = ap.parse_args(argv)
     try:
         counts = tuple(int(v) for v in a.particles.split(","))
@@ -286,7 +295,8 @@ def main(argv=None) -> int:
     try:
         if a.worlds:
             rows = run_worlds(a.seeds, a.first_seed, tuple(a.scenes.split(",")), particles=max(counts),
-                              jobs=a.jobs, model=model, physics_off=a.physics_off)
+                              jobs=a.jobs, model=model, physics_off=a.physics_off,
+                              worlds=tuple(w.strip() for w in a.world_kinds.split(";") if w.strip()))
             print(world_table(rows))
         elif a.prior_maps:
             rows = run_prior_maps(a.seeds, model=model, jobs=a.jobs, first_seed=a.first_seed, scheduler=a.scheduler)

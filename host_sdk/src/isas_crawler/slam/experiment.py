@@ -14,6 +14,7 @@ import numpy as np
 
 from .fastslam import Contact, FastSLAM
 from ..kinematics import BODY_RADIUS
+from ..motion_model import GYRO_REST_READS, GyroZero
 from .grid import FREE, OCCUPIED, UNKNOWN, GridSpec, to_tiles
 from .sensor_model import Sensor, SensorModel
 
@@ -203,8 +204,9 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     rasterised into its map ("truth": walls occupied and the rest free; "walls": only the walls; "free": only the
     free cells away from the walls), at PRIOR_Q log-odds steps; None: the empty map of a real first run.
     gyro: the filter also gets each motion's heading change as an integrated z gyro measures it
-    (SimCrawler's IMU reply after the scan, motion_model.GYRO_TURN_SIGMA), not in the report's experiment; the true
-    path is the same.
+    (SimCrawler's IMU reply after the scan, motion_model.GYRO_TURN_SIGMA), less the gyro's offset measured at rest
+    (motion_model.GyroZero: GYRO_REST_READS IMU readings after every scan), not in the report's experiment; the
+    true path is the same.
     physics: the world (physics.Physics; None: the physical world, as SimCrawler's; Physics.ideal(): the world
     of the report's experiment, which the accuracy tables of sessions 1-4 measured).
     filter_calibration: the filter's calibration when it differs from the robot's true one (`calibration`, which
@@ -230,8 +232,15 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     grid = slam.grid
     if prior_map is not None:
         set_prior_map(slam, scene, prior_map)
+    zero = GyroZero()  # with gyro: the z rate's offset, read at rest after every scan (as Controller does)
+
+    def rest():
+        for _ in range(GYRO_REST_READS if gyro else 0):
+            zero.rest(crawler.imu())
+
     t0 = time.perf_counter()
     slam.update(crawler.scan(readings))
+    rest()
     true_poses = [crawler.true_pose]
     est = [slam.best_pose]
     est_mean = [slam.mean_pose]
@@ -240,9 +249,11 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     if on_step:
         on_step(0, crawler, slam)
     for k, name in enumerate(route, 1):
-        crawler.walk(name)
+        moved = crawler.walk(name)
         scan = crawler.scan(readings)
-        turn = crawler.imu().turn if gyro else None  # the firmware's sum, in its 0.01° steps, as Controller reads it
+        rest()
+        # the firmware's sum, in its 0.01° steps, as Controller reads it, less the offset measured at rest
+        turn = zero.correct(crawler.imu().turn, moved.duration) if gyro else None
         slam.step(name, scan, turn=turn, turn_sigma=crawler.gyro_sigma)
         true_poses.append(crawler.true_pose)
         est.append(slam.best_pose)

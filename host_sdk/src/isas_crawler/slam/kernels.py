@@ -18,7 +18,8 @@ from numba import njit, prange
 from .grid import TILE, TILE_MASK, TILE_SHIFT
 from .memory import prefetch, stream_copy
 from .beams import B_ANGLE, B_K, B_MAX, B_MIN, B_SIGMA0, B_TAN_HALF, B_X, B_Y
-from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CELL_VAR, P_FREE_RANGE,
+from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CARVE_TAN, P_CELL_VAR,
+                           P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
                            P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_GUARD, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_LONG,
                            P_W_NEW, P_W_RAND, P_W_SHORT, P_W_TENTATIVE)
@@ -417,12 +418,15 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
     sq = 0.0
     n = 0
     fb0 = flag_base(height, tw)
+    tc = params[P_CARVE_TAN]
+    narrow = 0.0 < tc < t  # SensorModel.carve_cone: free space only near the axis, each cell tested
     sx, sy, ca, sa, x0, y0, lines, width, lt, lc, ct, cc, fl, fc = walk_frame(sx, sy, ca, sa, x0, y0, height, width,
                                                                               tw)
     i0, i1 = cone_rows(sy, ca, sa, t, hw, r_cap, y0, res, lines)
     if i1 - i0 + 1 > spans.shape[0]:
         raise ValueError("beam_update_into: scratch spans has fewer rows than the cone has lines")
-    cone_intervals(spans, i0, i1, sx, sy, ca, sa, t, hw, r_cap, -1.0 if heuristic else r_free2, x0, y0, res, width)
+    cone_intervals(spans, i0, i1, sx, sy, ca, sa, t, hw, r_cap, -1.0 if heuristic or narrow else r_free2, x0, y0,
+                   res, width)
     for i in range(i0, i1 + 1):
         dy = y0 + (i + 0.5) * res - sy
         dy2 = dy * dy
@@ -464,7 +468,8 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
             r2 = dx * dx + dy2
             c = row + ((j - 1) >> TILE_SHIFT) * ct + ((j - 1) & TILE_MASK) * cc
             old = np.int64(cells[c])
-            if r2 < r_free2:  # the bulk of the cone: free space, never in the band
+            if r2 < r_free2 and (not narrow or abs(dy * ca - dx * sa) <= max((dx * ca + dy * sa) * tc, hw)):
+                # the bulk of the cone: free space, never in the band
                 if old > 0 and r2 < z_min2:
                     z_min2 = r2
                 if old >= q_sure and r2 < z_sure2:

@@ -11,10 +11,10 @@ import math
 import numpy as np
 
 from .beams import B_ANGLE, B_K, B_MAX, B_MIN, B_SIGMA0, B_TAN_HALF, B_X, B_Y
-from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CELL_VAR, P_FREE_RANGE,
-                           P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
-                           P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_NEW, P_W_RAND,
-                           P_W_SHORT, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG)
+from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CARVE_TAN, P_CELL_VAR,
+                           P_FREE_RANGE, P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR,
+                           P_P_NOECHO_OBSTACLE, P_Q_FREE, P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_MAX, P_Q_OCC, P_TEMPER,
+                           P_W_HIT, P_W_NEW, P_W_RAND, P_W_SHORT, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG)
 
 
 def wrap_angle(a):
@@ -132,6 +132,10 @@ def beam_map_update(q, grid, pose, beam, z, model):
         return 0.0, 0
     mask, r2 = cone_mask(grid, pose, beam, r_cap)
     free = mask & (r2 < r_free ** 2) if r_free > 0 else np.zeros_like(mask)
+    tc = params[P_CARVE_TAN]
+    if 0.0 < tc < beam[B_TAN_HALF]:  # SensorModel.carve_cone: free space only near the axis
+        along, across, _ = cone_geometry(grid, pose, beam)
+        free &= np.abs(across) <= np.maximum(along * tc, 0.5 * res)
     if no_echo:
         occ = np.zeros_like(mask)
         q_occ = 0

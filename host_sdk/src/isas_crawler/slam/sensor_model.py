@@ -15,7 +15,7 @@ from .grid import Q_MAX, log_odds_to_q, q_to_probability
 
 (P_Q_OCC, P_Q_FREE, P_Q_MAX, P_FREE_RANGE, P_NOECHO_FREE_RANGE, P_BAND_MIN, P_BAND_K, P_W_HIT, P_W_NEW,
  P_W_SHORT, P_W_RAND, P_P_NOECHO_OBSTACLE, P_P_NOECHO_CLEAR, P_LAMBDA_SHORT, P_CAP_K, P_TEMPER, P_OCC_WIDTH,
- P_CELL_VAR, P_Q_CONFIRMED, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG, P_COUNT) = range(23)
+ P_CELL_VAR, P_Q_CONFIRMED, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG, P_CARVE_TAN, P_COUNT) = range(24)
 
 MODE_SONAR, MODE_HEURISTIC, MODE_MAP_ONLY = 0, 1, 2
 LIKELIHOODS = {"sonar": MODE_SONAR, "heuristic": MODE_HEURISTIC}
@@ -55,7 +55,11 @@ class SensorModel:
       band carves free space only up to that cell (less the band) and adds no occupied evidence (it may be a
       multipath echo from behind the wall); l_guard = 0 turns it off;
       w_long: a long echo, z > z* + b, has the likelihood w_long / (R - z*) (uniform beyond the wall) besides
-      w_rand / R; p_noecho_obstacle: a cone with a wall in it may well give no echo.
+      w_rand / R; p_noecho_obstacle: a cone with a wall in it may well give no echo;
+      carve_cone: free space is carved only within this opening angle (rad) around the beam's axis, however
+      wide the beam: an echo at z says the beam's strongest rays met no wall facing it before z, while a wall
+      at a slant near the beam's edge returns nothing, so it is not free evidence there (the occupied band and
+      the likelihood keep the whole cone); 0: the beam's own cone.
     """
 
     l_occ: float = 0.85
@@ -79,6 +83,7 @@ class SensorModel:
     w_tentative: float = 0.5
     l_guard: float = 0.4
     w_long: float = 0.1
+    carve_cone: float = 0.0
 
     def __post_init__(self):
         if not (self.l_occ > 0 and self.l_free < 0):
@@ -96,6 +101,8 @@ class SensorModel:
             raise ValueError("w_tentative must lie in (0, 1]")
         if self.l_guard < 0 or not 0 <= self.w_long <= 1:
             raise ValueError("l_guard must be >= 0 (0: off), w_long in [0, 1]")
+        if not 0 <= self.carve_cone < math.pi:
+            raise ValueError("carve_cone must lie in [0, pi) rad (0: the beam's cone)")
         if self.l_confirmed <= 0:
             raise ValueError("l_confirmed must be > 0")
         if self.cell_var < 0:
@@ -138,6 +145,7 @@ class SensorModel:
         v[P_W_TENTATIVE] = self.w_tentative
         v[P_Q_GUARD] = log_odds_to_q(self.l_guard) if self.l_guard > 0 else 0
         v[P_W_LONG] = self.w_long
+        v[P_CARVE_TAN] = math.tan(0.5 * self.carve_cone)
         return v
 
     def arrays(self, mode: int = MODE_SONAR) -> ModelArrays:

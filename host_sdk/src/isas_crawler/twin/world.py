@@ -131,11 +131,12 @@ class World:
     def __init__(self, scene, rig, seed=0, calibration=None, motion_noise=DEFAULT_MOTION_NOISE, poll_s=POLL_S,
                  body_radius=None, gyro_noise=GYRO_NOISE, physics=None):
         from .. import sim       # NOTE: late, so the bridge daemon's process never loads the SDK's sim
-        from ..physics import Physics, WorldSonar, make_walker
+        from ..physics import Gyro, Physics, WorldSonar, make_walker
         self._sim = sim
         self.physics = Physics() if physics is None else physics
         self.sonar = WorldSonar(scene, self.physics.sonar, seed) if self.physics.sonar is not None else None
         self.walker = make_walker(scene, self.physics.walking, seed) if self.physics.walking is not None else None
+        self.gyro = Gyro(self.physics.gyro, seed)  # the run's gyro offset (ZRO) and scale (physics.py)
         self._queued_pose = None               # the pose whose pings the rig holds
         self.scene = scene
         self._segments = scene.segments
@@ -281,8 +282,12 @@ class World:
 
     def push_gyro(self, turn, span_s, lag_s=0.0):
         """Give the rig a z-rate segment whose sum is the rotation `turn` (rad) of frames that lasted span_s and
-        ended lag_s ago, plus the gyro's noise over span_s (gyro_duration says how long it plays)."""
-        measured = turn + self.gyro_noise * math.sqrt(span_s) * float(self._gyro_rng.standard_normal())
+        ended lag_s ago, through the run's gyro scale error (physics.Gyro), plus the gyro's noise over span_s
+        (gyro_duration says how long it plays). The offset is in the z rate register (push_imu), which the rig adds
+        to the segments, so the firmware sums it over the gait and its settling as it would on the part."""
+        self.gyro.advance(span_s)
+        measured = (turn * (1.0 + self.gyro.scale)
+                    + self.gyro_noise * math.sqrt(span_s) * float(self._gyro_rng.standard_normal()))
         gz, us, self._gyro_residual = gyro_segment(measured, gyro_duration(span_s, lag_s), self._gyro_residual)
         self.rig.push_gyro(gz, us)
         return gz, us
@@ -290,7 +295,7 @@ class World:
     def push_imu(self, force=False):
         """Give the rig the IMU registers of the body at rest, when they differ from what the rig has (its z rate
         comes from the gyro segments)."""
-        raw = imu_raw()
+        raw = imu_raw(self.gyro.offset)  # the gyro's zero-rate offset (physics.Gyro; 0 in the ideal world)
         if force or raw != self._imu:
             self.rig.set_imu(*raw)
             self._imu = raw
