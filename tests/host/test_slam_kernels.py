@@ -14,8 +14,8 @@ from isas_crawler.slam.fastslam import Contact, FastSLAM
 from isas_crawler.slam.grid import (LINE, GridSpec, from_tiles, map_bytes, q_to_probability, tile_flags, to_tiles,
                                     zeros_maps)
 from isas_crawler.slam.memory import prefetch, stream_copy
-from isas_crawler.slam.sensor_model import (MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, P_Q_CONFIRMED, ModelArrays,
-                                            SensorModel)
+from isas_crawler.slam.sensor_model import (MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, P_Q_CONFIRMED, P_Q_GUARD,
+                                            ModelArrays, SensorModel)
 
 NOISE = NS(sigma0=0.003, k=0.01)
 
@@ -53,9 +53,10 @@ def test_scan_update_matches_reference(mode, n_beams):
         z[::3] = np.nan  # no echo
         z[1] = 1.5  # beyond max range: no echo too
     prob = q_to_probability()
-    # the default model (its multipath guard fires often on these random maps), one without the guard, and one
-    # that carves free space only near the axis (carve_cone, narrower than the beams' 15°)
-    for model in (SensorModel(), SensorModel(l_guard=0.0), SensorModel(l_guard=0.0, carve_cone=math.radians(6))):
+    # the default model (its multipath guard fires often on these random maps), one without the guard, one that
+    # carves free space only near the axis, narrower than the beams' 15°), and one that past 0.4 m only clears occupied evidence (clear_range)
+    for model in (SensorModel(), SensorModel(l_guard=0.0), SensorModel(l_guard=0.0, carve_cone=math.radians(6)),
+                  SensorModel(free_range=0.4, clear_range=math.inf, carve_cone=math.radians(10))):
         params = model.vector()
         m_k, m_r = to_tiles(maps), maps.copy()
         l_k, l_r = np.zeros(n), np.zeros(n)
@@ -66,7 +67,7 @@ def test_scan_update_matches_reference(mode, n_beams):
         assert np.all(tile_flags(m_k, g.height, g.width) >= exact) and exact.sum() > 0
         m_k = from_tiles(m_k, g.height, g.width)
         assert np.array_equal(m_k, m_r)
-        assert (m_k != maps).sum() > (50 if model.l_guard == 0 and not model.carve_cone else 10) * n_beams  # changed
+        assert (m_k != maps).sum() > (50 if model == SensorModel(l_guard=0.0) else 10) * n_beams  # cells changed
         np.testing.assert_allclose(l_k, l_r, rtol=1e-12, atol=1e-12)
         if mode == MODE_MAP_ONLY:
             assert np.all(l_k == 0.0)
@@ -484,3 +485,34 @@ def test_carve_cone_carves_free_space_only_near_the_axis():
         R.beam_map_update(q, g.geometry, np.zeros(3), beam, 0.9, arrays(model.vector(), MODE_MAP_ONLY))
         assert np.array_equal(q, grid)
         assert grid.max() > 0  # the occupied band keeps the whole cone
+
+
+def test_past_free_range_a_reading_clears_occupied_evidence_but_marks_nothing_free():
+    g = GridSpec.around(0.0, 0.0, 3.0, 0.02)
+    beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=math.radians(30), max_range=2.0)], NOISE)[0]
+    row = g.world_to_cell(0.0, 0.0)[0]
+    cols = [g.world_to_cell(x, 0.0)[1] for x in (0.3, 0.8, 0.9, 1.15)]  # free, unknown, phantom, far phantom
+    for model, cleared in ((SensorModel(free_range=0.6), (False, False)),
+                           (SensorModel(free_range=0.6, clear_range=1.0), (True, False)),
+                           (SensorModel(free_range=0.6, clear_range=math.inf), (True, True))):
+        params = model.vector()
+        qf, q_guard = int(params[1]), int(params[P_Q_GUARD])  # l_free, l_guard in int8 steps
+        p = q_guard - 1  # tentative evidence (a confirmed cell would guard the space behind it: the next test)
+        q = np.zeros(g.shape, dtype=np.int8)
+        q[row, cols[2]] = q[row, cols[3]] = p  # occupied evidence the reading passed through
+        q[row, cols[3] + 1] = 3  # a cell cleared past zero stays unknown
+        tiles = to_tiles(q)
+        K.beam_update(tiles, g.geometry, np.zeros(3), beam, 1.4, arrays(params, MODE_MAP_ONLY))
+        got = from_tiles(tiles, g.height, g.width)
+        R.beam_map_update(q, g.geometry, np.zeros(3), beam, 1.4, arrays(params, MODE_MAP_ONLY))
+        assert np.array_equal(q, got)
+        assert got[row, cols[0]] < 0 and got[row, cols[1]] == 0  # past free_range nothing turns free
+        assert got[row, cols[2]] == (max(p + qf, 0) if cleared[0] else p)
+        assert got[row, cols[3]] == (max(p + qf, 0) if cleared[1] else p)
+        assert got[row, cols[3] + 1] == (0 if cleared[1] else 3)
+    # a confirmed cell guards what lies behind it: nothing past it is cleared, nor the cell itself
+    model = SensorModel(free_range=0.6, clear_range=math.inf)
+    q = np.zeros(g.shape, dtype=np.int8)
+    q[row, cols[2]] = q[row, cols[3]] = 30
+    R.beam_map_update(q, g.geometry, np.zeros(3), beam, 1.4, arrays(model.vector(), MODE_MAP_ONLY))
+    assert q[row, cols[2]] == q[row, cols[3]] == 30

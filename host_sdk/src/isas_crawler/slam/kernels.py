@@ -19,7 +19,7 @@ from .grid import TILE, TILE_MASK, TILE_SHIFT
 from .memory import prefetch, stream_copy
 from .beams import B_ANGLE, B_K, B_MAX, B_MIN, B_SIGMA0, B_TAN_HALF, B_X, B_Y
 from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CARVE_TAN, P_CELL_VAR,
-                           P_FREE_RANGE,
+                           P_CLEAR_RANGE, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
                            P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_GUARD, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_LONG,
                            P_W_NEW, P_W_RAND, P_W_SHORT, P_W_TENTATIVE)
@@ -384,6 +384,7 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
             hit = _cone_has_occupied(cells, grid, sx, sy, ca, sa, t, r_max)
             ll = params[P_TEMPER] * math.log(params[P_P_NOECHO_OBSTACLE] if hit else params[P_P_NOECHO_CLEAR])
         r_free = min(params[P_NOECHO_FREE_RANGE], r_max)
+        r_clear = r_free
         q_occ = 0
         band_lo2 = 1.0
         band_hi2 = -1.0
@@ -394,12 +395,14 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
         sigma_e = math.sqrt(sigma * sigma + params[P_CELL_VAR] * res * res)
         b = band_half_width(z, beam, params, res)
         r_free = min(z - b, params[P_FREE_RANGE])
+        r_clear = min(z - b, params[P_CLEAR_RANGE])
         q_occ = occupied_increment(z, t, res, params)
         q_guard = int(params[P_Q_GUARD])
         if q_guard > 0 and z - b > 0.0:  # a wall seen before the band: the reading may be multipath
             z_guard = _cone_nearest_sure(cells, grid, sx, sy, ca, sa, t, z - b, q_guard)
             if z_guard < z - b:
                 r_free = min(r_free, z_guard - b)
+                r_clear = min(r_clear, z_guard - b)
                 q_occ = 0
         band_lo2 = max(z - b, 0.0) ** 2
         band_hi2 = (z + b) ** 2
@@ -409,6 +412,7 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
     if r_cap <= 0.0:
         return ll, 0.0, 0
     r_free2 = r_free * r_free if r_free > 0.0 else -1.0
+    r_clear2 = r_clear * r_clear if r_clear > max(r_free, 0.0) else -1.0  # SensorModel.clear_range
     r_cap2 = r_cap * r_cap
     z_min2 = math.inf  # nearest cell with q > 0
     z_sure2 = math.inf  # nearest confirmed cell, q >= q_sure
@@ -468,13 +472,15 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
             r2 = dx * dx + dy2
             c = row + ((j - 1) >> TILE_SHIFT) * ct + ((j - 1) & TILE_MASK) * cc
             old = np.int64(cells[c])
-            if r2 < r_free2 and (not narrow or abs(dy * ca - dx * sa) <= max((dx * ca + dy * sa) * tc, hw)):
-                # the bulk of the cone: free space, never in the band
+            carve = not narrow or abs(dy * ca - dx * sa) <= max((dx * ca + dy * sa) * tc, hw)
+            clear = old > 0 and r_free2 <= r2 < r_clear2 and carve
+            if (r2 < r_free2 and carve) or clear:
+                # the bulk of the cone: free space (past free_range only occupied evidence off), never in the band
                 if old > 0 and r2 < z_min2:
                     z_min2 = r2
                 if old >= q_sure and r2 < z_sure2:
                     z_sure2 = r2
-                new = max(old + q_free, -q_max)
+                new = max(old + q_free, 0 if clear else -q_max)
                 cells[c] = new
                 if heuristic:
                     d = prob[new + 128] - prob[old + 128]

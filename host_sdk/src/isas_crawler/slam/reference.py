@@ -12,7 +12,7 @@ import numpy as np
 
 from .beams import B_ANGLE, B_K, B_MAX, B_MIN, B_SIGMA0, B_TAN_HALF, B_X, B_Y
 from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CARVE_TAN, P_CELL_VAR,
-                           P_FREE_RANGE, P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR,
+                           P_CLEAR_RANGE, P_FREE_RANGE, P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR,
                            P_P_NOECHO_OBSTACLE, P_Q_FREE, P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_MAX, P_Q_OCC, P_TEMPER,
                            P_W_HIT, P_W_NEW, P_W_RAND, P_W_SHORT, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG)
 
@@ -123,19 +123,24 @@ def beam_map_update(q, grid, pose, beam, z, model):
     else:
         b = band_half_width(z, beam, params, res)
         r_free, r_cap = min(z - b, params[P_FREE_RANGE]), z + b
+    r_clear = r_free if no_echo else min(z - b, params[P_CLEAR_RANGE])  # SensorModel.clear_range
     guarded = False
     if not no_echo and int(params[P_Q_GUARD]) > 0 and z - b > 0.0:  # SensorModel.l_guard
         z_guard = cone_nearest_sure(q, grid, pose, beam, z - b, int(params[P_Q_GUARD]))
         if z_guard < z - b:
             r_free, guarded = min(r_free, z_guard - b), True
+            r_clear = min(r_clear, z_guard - b)
     if r_cap <= 0.0:
         return 0.0, 0
     mask, r2 = cone_mask(grid, pose, beam, r_cap)
     free = mask & (r2 < r_free ** 2) if r_free > 0 else np.zeros_like(mask)
     tc = params[P_CARVE_TAN]
+    clear = mask & ~free & (r2 < r_clear ** 2) & (q > 0) if r_clear > max(r_free, 0.0) else np.zeros_like(mask)
     if 0.0 < tc < beam[B_TAN_HALF]:  # SensorModel.carve_cone: free space only near the axis
         along, across, _ = cone_geometry(grid, pose, beam)
-        free &= np.abs(across) <= np.maximum(along * tc, 0.5 * res)
+        near_axis = np.abs(across) <= np.maximum(along * tc, 0.5 * res)
+        free &= near_axis
+        clear &= near_axis
     if no_echo:
         occ = np.zeros_like(mask)
         q_occ = 0
@@ -144,11 +149,12 @@ def beam_map_update(q, grid, pose, beam, z, model):
         arc, w = 2.0 * z * beam[B_TAN_HALF], max(params[P_OCC_WIDTH], res)
         q_occ = int(params[P_Q_OCC]) if arc <= w else max(1, int(round(params[P_Q_OCC] * w / arc)))
         q_occ = 0 if guarded else q_occ
-    inc = np.where(free, int(params[P_Q_FREE]), 0) + np.where(occ, q_occ, 0)
+    inc = np.where(free | clear, int(params[P_Q_FREE]), 0) + np.where(occ, q_occ, 0)
     old = q.astype(np.int64)
     q_max = int(params[P_Q_MAX])
     new = np.clip(old + inc, -q_max, q_max)
-    touched = free | occ
+    new = np.where(clear, np.maximum(new, 0), new)  # past free_range: occupied evidence off, never free
+    touched = free | occ | clear
     q[:] = new.astype(np.int8)
     d = prob[new[touched] + 128] - prob[old[touched] + 128]
     return float(np.sum(d * d)), int(touched.sum())

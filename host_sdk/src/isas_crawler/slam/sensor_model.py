@@ -15,7 +15,7 @@ from .grid import Q_MAX, log_odds_to_q, q_to_probability
 
 (P_Q_OCC, P_Q_FREE, P_Q_MAX, P_FREE_RANGE, P_NOECHO_FREE_RANGE, P_BAND_MIN, P_BAND_K, P_W_HIT, P_W_NEW,
  P_W_SHORT, P_W_RAND, P_P_NOECHO_OBSTACLE, P_P_NOECHO_CLEAR, P_LAMBDA_SHORT, P_CAP_K, P_TEMPER, P_OCC_WIDTH,
- P_CELL_VAR, P_Q_CONFIRMED, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG, P_CARVE_TAN, P_COUNT) = range(24)
+ P_CELL_VAR, P_Q_CONFIRMED, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG, P_CARVE_TAN, P_CLEAR_RANGE, P_COUNT) = range(25)
 
 MODE_SONAR, MODE_HEURISTIC, MODE_MAP_ONLY = 0, 1, 2
 LIKELIHOODS = {"sonar": MODE_SONAR, "heuristic": MODE_HEURISTIC}
@@ -59,7 +59,11 @@ class SensorModel:
       carve_cone: free space is carved only within this opening angle (rad) around the beam's axis, however
       wide the beam: an echo at z says the beam's strongest rays met no wall facing it before z, while a wall
       at a slant near the beam's edge returns nothing, so it is not free evidence there (the occupied band and
-      the likelihood keep the whole cone); 0: the beam's own cone.
+      the likelihood keep the whole cone); 0: the beam's own cone;
+      clear_range: past free_range (and up to the band, and to a guarding wall), a reading still takes l_free
+      off cells that hold occupied evidence, down to unknown, but marks no cell free: a long reading may have
+      passed a mirror wall, so it cannot say that space is free, while an obstacle it went through (a
+      multipath echo's band, an arc's artefact) it did not see; 0: off.
     """
 
     l_occ: float = 0.85
@@ -84,6 +88,7 @@ class SensorModel:
     l_guard: float = 0.4
     w_long: float = 0.1
     carve_cone: float = 0.0
+    clear_range: float = 0.0
 
     def __post_init__(self):
         if not (self.l_occ > 0 and self.l_free < 0):
@@ -107,6 +112,8 @@ class SensorModel:
             raise ValueError("l_confirmed must be > 0")
         if self.cell_var < 0:
             raise ValueError("cell_var must be >= 0")
+        if self.clear_range < 0:
+            raise ValueError("clear_range must be >= 0 m (0: off)")
         if self.band_min <= 0 or self.free_range < 0 or self.noecho_free_range < 0 or self.lambda_short <= 0:
             raise ValueError("band_min, lambda_short must be > 0, free ranges >= 0")
 
@@ -146,6 +153,7 @@ class SensorModel:
         v[P_Q_GUARD] = log_odds_to_q(self.l_guard) if self.l_guard > 0 else 0
         v[P_W_LONG] = self.w_long
         v[P_CARVE_TAN] = math.tan(0.5 * self.carve_cone)
+        v[P_CLEAR_RANGE] = self.clear_range
         return v
 
     def arrays(self, mode: int = MODE_SONAR) -> ModelArrays:
