@@ -5,7 +5,7 @@
 #                                the committed corpus is replayed first, so every input in it is a regression test
 #   make -C tests/fuzz fuzz      every fuzzer longer (FUZZ_SECONDS, default 300), run by `make fuzz`; what it
 #                                finds that covers new code is merged into corpus/<target>/ (commit it)
-#   make -C tests/fuzz shim      build/fuzz/parser_shim.so only (g++, no clang needed)
+#   make -C tests/fuzz shim      build/fuzz/parser_shim.so and bridge_shim.so only (g++, no clang needed)
 #
 # Targets (one .cpp each, LLVMFuzzerTestOneInput):
 #   fuzz_parser   firmware/lib/protocol: line_feed() + proto_parse(), with the grammar's invariants
@@ -50,6 +50,14 @@ shim: $(OUT)/parser_shim.so
 $(OUT)/parser_shim.so: parser_shim.cpp $(PROTOCOL_SRC) $(HEADERS)
 	@mkdir -p $(OUT)
 	$(CXX_SHIM) -std=gnu++17 -O1 -g -Wall -Wextra -shared -fPIC $(INCLUDES) parser_shim.cpp $(PROTOCOL_SRC) -o $@
+
+# The native tests' fake bridge as a shared object for test_bridges_agree.py (held against twin/bridge.py).
+FAKE_DIR   := $(ROOT)/tests/firmware/test_bridge
+shim: $(OUT)/bridge_shim.so
+$(OUT)/bridge_shim.so: bridge_shim.cpp $(FAKE_DIR)/fake_bridge.cpp $(FAKE_DIR)/fake_bridge.h $(FW)/lib/bridge/bridge.cpp $(FW)/lib/hal/hal_host.cpp $(HEADERS)
+	@mkdir -p $(OUT)
+	$(CXX_SHIM) -std=gnu++17 -O1 -g -Wall -Wextra -shared -fPIC $(INCLUDES) -I$(FAKE_DIR) bridge_shim.cpp \
+	  $(FAKE_DIR)/fake_bridge.cpp $(FW)/lib/bridge/bridge.cpp $(FW)/lib/hal/hal_host.cpp -o $@
 
 # One fuzzer: new finds go to a scratch corpus (first directory), the committed one is read (second). After
 # `make fuzz`, -merge keeps in corpus/<target>/ the new inputs that add coverage.

@@ -62,23 +62,34 @@ void FakeBridge::packet(uint8_t index, const std::vector<uint8_t> &payload) {
     if (have_cache) reply(index, cache);  // a retransmit: the cached reply, nothing executed
     return;
   }
+  if (payload == std::vector<uint8_t>{'X', 'X', 'X', 'X', 'X'}) {  // quit: bridge.py says goodbye, replies, ends
+    static const char goodbye[] = "Goodbye...\n";
+    executed.push_back("X");
+    hal_host.uart_rx.insert(hal_host.uart_rx.end(), goodbye, goodbye + sizeof goodbye - 1);
+    reply(index, {});
+    running = false;
+    return;
+  }
   std::vector<uint8_t> r = execute(payload);
-  executed.push_back(std::string(1, (char)payload[0]));
+  executed.push_back(payload.empty() ? std::string() : std::string(1, (char)payload[0]));
   expected = (index + 1) & 0xFF;
   cache = r;
   have_cache = true;
   reply(index, r);
-  if (payload == std::vector<uint8_t>{'X', 'X', 'X', 'X', 'X'}) running = false;  // quit
 }
 
+// NOTE: answers as twin/bridge.py does for every command the firmware sends (tests/fuzz/test_bridges_agree.py
+// checks it): an empty or malformed payload gets an empty reply.
 std::vector<uint8_t> FakeBridge::execute(const std::vector<uint8_t> &p) {
   auto id_of = [&](size_t i) { return p.size() > i ? (int)p[i] : -1; };
+  if (p.empty() || (p[0] != 'X' && p[0] != 'k' && p.size() < 2)) return {};
   switch (p[0]) {
     case 'X':
-      if (p.size() == 5 && p[1] == 'X' && p[2] == 'X') return {};  // quit
+      if (p.size() < 2 || p[1] != 'X') return {1};
       if (refuse_reset || p.size() < 5 || p[2] != '1' || p[3] != '0' || p[4] != '0') return {2};
       return {0, '1', '6', '1'};
     case 'N':
+      if (p.size() < 3) return {};
       listening_port = p[1] << 8 | p[2];
       return {1};
     case 'k': {
@@ -90,7 +101,7 @@ std::vector<uint8_t> FakeBridge::execute(const std::vector<uint8_t> &p) {
     case 'K': {
       auto it = clients.find(id_of(1));
       if (it == clients.end()) return {};
-      size_t n = std::min<size_t>(p[2], it->second.to_sketch.size());
+      size_t n = std::min<size_t>(p.size() > 2 ? p[2] : 64, it->second.to_sketch.size());
       std::vector<uint8_t> out(it->second.to_sketch.begin(), it->second.to_sketch.begin() + (long)n);
       it->second.to_sketch.erase(0, n);
       return out;

@@ -5,7 +5,8 @@
 // NOTE: the one Linux side is host_sdk's twin/bridge.py: the twin and the HIL suite run the real ELF against it.
 // This double exists for what that one cannot give: the firmware's modules on the host in simulated time, with
 // replies dropped, corrupted, duplicated or refused on demand. It frames with the firmware's own codec
-// (bridge_crc), so the packet format is written once on this side; only packet.py's rules above are modelled.
+// (bridge_crc), so the packet format is written once on this side; what it models of packet.py and sockets.py is
+// held against twin/bridge.py byte for byte by tests/fuzz/test_bridges_agree.py (through tests/fuzz/bridge_shim).
 #pragma once
 #include <stdint.h>
 #include <map>
