@@ -240,10 +240,15 @@ def flag_base(height, tw):
 
 
 @njit(cache=True, inline="always")
-def _cone_nearest_sure(cells, grid, sx, sy, ca, sa, t, r_cap, q_min):
-    """Distance to the nearest cell with q >= q_min in the cone up to r_cap (inf: none): the sonar model's guard
-    against multipath (sensor_model.SensorModel.l_guard), reference.cone_nearest_sure. The tile walk of
-    _cone_has_occupied: only flagged tiles near the cone are read."""
+def _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, first):
+    """Distance to the nearest cell with q >= q_min in the cone up to r_cap (inf: none), the cells reference.cone_mask
+    finds; first: return the first such cell's distance found (any cell will do: _cone_has_occupied).
+
+    Tile by tile over the cone's bounding box: one flag byte per 64 cells says whether a tile can hold one (a
+    no-echo cone mostly crosses free space, so most tiles end here); a flagged tile is skipped when its centre
+    lies farther than rho (the farthest cell centre from it) from the cone, i.e. outside the cone widened by rho:
+    along < -rho, r > r_cap + rho, or |across| beyond both the wedge widened by rho / cos(half) and the strip
+    widened by rho. The cells of the remaining tiles are tested one by one with in_cone."""
     height, width, tw, x0, y0, res = grid
     hw = 0.5 * res
     r_cap2 = r_cap * r_cap
@@ -281,53 +286,22 @@ def _cone_nearest_sure(cells, grid, sx, sy, ca, sa, t, r_cap, q_min):
                     dy = y0 + (i + 0.5) * res - sy
                     if in_cone(dx, dy, ca, sa, t, hw, r_cap2):
                         best2 = min(best2, dx * dx + dy * dy)
+                        if first:
+                            return math.sqrt(best2)
     return math.sqrt(best2)
 
 
 @njit(cache=True, inline="always")
-def _cone_has_occupied(cells, grid, sx, sy, ca, sa, t, r_cap):
-    """Any cell with q > 0 in the cone up to r_cap, the same cells as reference.cone_mask finds.
+def _cone_nearest_sure(cells, grid, sx, sy, ca, sa, t, r_cap, q_min):
+    """Distance to the nearest cell with q >= q_min in the cone up to r_cap (inf: none): the sonar model's guard
+    against multipath (sensor_model.SensorModel.l_guard), reference.cone_nearest_sure."""
+    return _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, False)
 
-    Tile by tile over the cone's bounding box: one flag byte per 64 cells says whether a tile can hold one (a
-    no-echo cone mostly crosses free space, so most tiles end here); a flagged tile is skipped when its centre
-    lies farther than rho (the farthest cell centre from it) from the cone, i.e. outside the cone widened by rho:
-    along < -rho, r > r_cap + rho, or |across| beyond both the wedge widened by rho / cos(half) and the strip
-    widened by rho. The cells of the remaining tiles are tested one by one with in_cone."""
-    height, width, tw, x0, y0, res = grid
-    hw = 0.5 * res
-    r_cap2 = r_cap * r_cap
-    ch = max(half_cos(t), 1e-3)
-    xlo, xhi, ylo, yhi = cone_extent(ca, sa, t, r_cap)
-    pad = hw / ch + _EPS_X
-    inv = 1.0 / res
-    i0 = max(int(math.floor((sy + ylo - pad - y0) * inv)), 0)
-    i1 = min(int(math.floor((sy + yhi + pad - y0) * inv)), height - 1)
-    j0 = max(int(math.floor((sx + xlo - pad - x0) * inv)), 0)
-    j1 = min(int(math.floor((sx + xhi + pad - x0) * inv)), width - 1)
-    if i1 < i0 or j1 < j0:
-        return False
-    rho = (TILE - 1) * 0.5 * math.sqrt(2.0) * res * (1.0 + 1e-9) + _EPS_X
-    wedge_pad = rho / ch
-    r_out2 = (r_cap + rho) * (r_cap + rho)
-    fb0 = flag_base(height, tw)
-    for ti in range(i0 >> TILE_SHIFT, (i1 >> TILE_SHIFT) + 1):
-        cy = y0 + ((ti << TILE_SHIFT) + 0.5 * TILE) * res - sy
-        for tj in range(j0 >> TILE_SHIFT, (j1 >> TILE_SHIFT) + 1):
-            if cells[fb0 + ti * tw + tj] == 0:
-                continue
-            cx = x0 + ((tj << TILE_SHIFT) + 0.5 * TILE) * res - sx
-            along = cx * ca + cy * sa
-            across = abs(cy * ca - cx * sa)
-            if along < -rho or cx * cx + cy * cy > r_out2 or (across > along * t + wedge_pad and across > hw + rho):
-                continue
-            base = ((ti * tw + tj) << (2 * TILE_SHIFT))
-            for u in range(TILE * TILE):
-                if cells[base + u] > 0:
-                    i = (ti << TILE_SHIFT) + (u >> TILE_SHIFT)
-                    j = (tj << TILE_SHIFT) + (u & TILE_MASK)
-                    if in_cone(x0 + (j + 0.5) * res - sx, y0 + (i + 0.5) * res - sy, ca, sa, t, hw, r_cap2):
-                        return True
-    return False
+
+@njit(cache=True, inline="always")
+def _cone_has_occupied(cells, grid, sx, sy, ca, sa, t, r_cap):
+    """Any cell with q > 0 in the cone up to r_cap, the same cells as reference.cone_mask finds."""
+    return _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, 1, True) < math.inf
 
 
 @njit(cache=True, inline="always")
