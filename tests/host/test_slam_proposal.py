@@ -128,7 +128,10 @@ def test_the_filter_matches_dense_scans_by_default_and_not_four_sonars():
     truth2 = truth + [0.3 * math.cos(0.2), 0.3 * math.sin(0.2), 0.05]
     s.step((step + [0.05, -0.03, 0.04], np.diag([0.05, 0.05, 0.05]) ** 2), scan_of(truth2, b))  # odometry off
     assert s.n_matched == 10
-    assert np.all(np.hypot(*(s.poses[:, :2] - truth2[:2]).T) < RES)
+    # GMapping's loop: every motion sample (5 cm, 0.05 rad spread about a guess 6 cm and 0.04 rad off) climbed to
+    # within about a cell on a map of one scan (its score, exp(-d^2 / 0.05 m^2) a beam, is flat within a cell)
+    err = np.hypot(*(s.poses[:, :2] - truth2[:2]).T)
+    assert err.max() < 1.5 * RES and err.mean() < RES, err
     from isas_crawler.calibration import default_calibration
     sonar = FastSLAM(10, default_calibration(), seed=1)
     sonar.update([0.5, 0.5, 0.5, 0.5])
@@ -151,6 +154,8 @@ def test_a_growing_grid_follows_the_scans_and_keeps_every_cell_in_place():
     assert g.x0 + g.width * g.res >= 1.0 + reach and g.y0 + g.height * g.res >= 1.0 + reach
     assert (s.best_map() == 1).sum() > 0.8 * np.isfinite(z).sum()  # walls up to 7 m away mapped, none clipped
     before = [s.log_odds(k) for k in range(3)]
+    hits_before = s.hits.copy()  # a laser: GMapping's loop, whose mean end points grow with the maps
+    assert hits_before[..., 2].sum() == np.isfinite(z).sum() * 3
     s.poses[:] = [[12.0, 9.0, 0.0]] * 3  # far away: the next scan's reach leaves the grid on two sides
     s._fit_grid(b, z)
     g1 = s.grid
@@ -160,3 +165,89 @@ def test_a_growing_grid_follows_the_scans_and_keeps_every_cell_in_place():
         grown = s.log_odds(k)
         assert np.array_equal(grown[:g.height, :g.width], before[k])
         assert not grown[g.height:].any() and not grown[:, g.width:].any()
+    assert s.hits.shape == (3,) + g1.shape + (3,) and np.array_equal(s.hits[:, :g.height, :g.width], hits_before)
+    assert s.hits.sum() == hits_before.sum()
+
+
+def _noisy_maps(rng, n_maps=3):
+    """Room maps with cells flipped at random and random mean end points, then an empty map (a failed match)."""
+    maps, hits = [], []
+    for _ in range(n_maps):
+        q = room_map()
+        flip = rng.random(q.shape) < 0.05
+        q[flip] = rng.integers(-60, 60, int(flip.sum()))
+        maps.append(q)
+        h = np.zeros(GRID.shape + (3,), dtype=np.int16)
+        h[..., :2] = rng.integers(-8000, 8000, GRID.shape + (2,))
+        h[..., 2] = rng.integers(0, 300, GRID.shape).clip(0, P.HIT_CAP)
+        hits.append(h)
+    maps.append(np.zeros(GRID.shape, dtype=np.int8))
+    hits.append(np.zeros(GRID.shape + (3,), dtype=np.int16))
+    return np.array(maps), np.array(hits)
+
+
+def test_gmapping_kernels_equal_their_references():
+    """gm_score, gm_optimize, gm_match and hit_update against reference.py on noisy maps with random mean end
+    points (candidates found, missed and rejected by the free-cell test), with a failed match among the particles."""
+    rng = np.random.default_rng(7)
+    beams = laser(90)
+    truth = np.array([3.0, 2.5, 0.7])
+    ends = P.scan_ends(beams, scan_of(truth, beams, rng), RES)
+    maps, hits = _noisy_maps(rng)
+    g = GRID.geometry
+    for kernel in (0, 1, 2):
+        settings = P.Proposal(kind="gmapping", kernel=kernel).vector()
+        for q, h in zip(maps[:2], hits[:2]):
+            for pose in ([3.05, 2.45, 0.75], [2.9, 2.6, 0.6], [0.2, 0.1, -3.0]):
+                a = P.gm_score(to_tiles(q), h, g, *pose, ends, settings)
+                b = R.gm_score(q, h, g, *pose, ends, settings)
+                assert a[2] == b[2] and a[0] == pytest.approx(b[0], rel=1e-12, abs=1e-12)
+                assert a[1] == pytest.approx(b[1], rel=1e-12, abs=1e-12)
+            a = P.gm_optimize(to_tiles(q), h, g, 3.08, 2.43, 0.75, ends, settings)
+            b = R.gm_optimize(q, h, g, 3.08, 2.43, 0.75, ends, settings)
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    settings = P.Proposal(kind="gmapping").vector()
+    start = np.array([[3.1, 2.45, 0.72], [2.95, 2.55, 0.68], [3.0, 2.4, 0.75], [3.0, 2.5, 0.7]])
+    out = [(start.copy(), np.zeros(4), np.zeros(4, dtype=np.int64)) for _ in range(2)]
+    P.gm_match(to_tiles(maps), hits, g, out[0][0], ends, settings, *out[0][1:])
+    R.gm_match(maps, hits, g, out[1][0], ends, settings, *out[1][1:])
+    for a, b in zip(*out):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    assert list(out[0][2]) == [1, 1, 1, 0] and np.array_equal(out[0][0][3], start[3])  # failed: the sample kept
+    h_k, h_r = hits.copy(), hits.copy()
+    P.hit_update(h_k, g, out[0][0], ends)
+    R.hit_update(h_r, g, out[0][0], ends)
+    assert np.array_equal(h_k, h_r) and not np.array_equal(h_k, hits)
+
+
+def test_mean_end_points_converge_to_the_hits_within_their_cells():
+    g = GRID.geometry
+    hits = np.zeros((1,) + GRID.shape + (3,), dtype=np.int16)
+    rng = np.random.default_rng(3)
+    pts = np.array([1.013, 2.031]) + rng.normal(0, 0.004, (400, 2))  # one cell, around a point off its centre
+    for x, y in pts:
+        P.hit_update(hits, g, np.zeros((1, 3)), np.array([[x, y, x, y]]))
+    i, j = GRID.world_to_cell(1.013, 2.031)
+    unit = RES / P.HIT_SCALE
+    mean = np.array(GRID.cell_to_world(i, j)) + hits[0, i, j, :2] * unit
+    assert hits[0, i, j, 2] == P.HIT_CAP and np.hypot(*(mean - pts.mean(0))) < 0.001
+    assert hits[0].sum() == hits[0, i, j].sum()  # no other cell touched
+
+
+@pytest.mark.parametrize("truth", [(1.2, 1.0, 0.3), (4.0, 3.5, -2.0), (6.8, 2.0, 2.9)])
+def test_gmapping_matches_a_room_scan_within_a_cell_from_a_guess_10_cm_and_5_degrees_off(truth):
+    beams = laser()
+    truth = np.array(truth)
+    ends = P.scan_ends(beams, scan_of(truth, beams, np.random.default_rng(1)), RES)
+    cells = to_tiles(room_map())
+    hits = np.zeros((1,) + GRID.shape + (3,), dtype=np.int16)  # the mean end points, as scans from elsewhere left them
+    rng = np.random.default_rng(2)
+    for pose in ([2.0, 2.0, 0.0], [5.0, 4.0, 1.0], [7.0, 1.0, 2.5], [3.5, 5.0, -1.5]):
+        P.hit_update(hits, GRID.geometry, np.array([pose]), P.scan_ends(beams, scan_of(pose, beams, rng), RES))
+    hits = hits[0]
+    settings = P.Proposal(kind="gmapping").vector()
+    for dx, dy, dth in [(0.1, 0.0, 5.0), (0.0, -0.1, -5.0), (-0.07, 0.07, 5.0)]:
+        x, y, th, score = P.gm_optimize(cells, hits, GRID.geometry, truth[0] + dx, truth[1] + dy,
+                                        truth[2] + math.radians(dth), ends, settings)
+        assert math.hypot(x - truth[0], y - truth[1]) < RES and abs(th - truth[2]) < math.radians(1.0), (dx, dy, dth)
+        assert score > 0.8 * len(ends)

@@ -142,6 +142,7 @@ class FastSLAM:
         self._settings = self.proposal.vector()
         self._pending = None  # (poses before, Motion) of the last predict, for the scan-matching proposal
         self.n_matched = 0  # particles whose scan match succeeded, over all updates
+        self.hits = None  # proposal "gmapping": each map's mean end points (proposal.hit_update), from the first scan
         self.n_grown = 0  # times the grid grew
         self.rng = np.random.default_rng(seed)
         self._k = kernels if backend == "numba" else reference
@@ -227,14 +228,28 @@ class FastSLAM:
         self._fit_grid(b, z)
         pending, self._pending = self._pending, None
         mode = self.mode if self.n > 1 else MODE_MAP_ONLY
-        if pending is not None and self.proposal.matches(b.shape[0]):
-            self._propose(pending, b, z)  # poses and the scan's log-likelihoods from the matched proposal
+        method = self.proposal.method(b.shape[0])
+        ends = scan_ends(b, z, self.grid.res) if method != "odometry" else None
+        if method == "gmapping" and self.hits is None:
+            self.hits = np.zeros((self.n,) + self.grid.shape + (3,), dtype=np.int16)
+        if pending is not None and method != "odometry":
+            if method == "gmapping":
+                self._gm_match(ends)  # poses hill-climbed from their motion samples, the likelihoods at the matches
+            else:
+                self._propose(pending, ends)  # poses and the scan's log-likelihoods from the matched proposal
             self._k.scan_update(self.maps, self.grid.geometry, self.poses, b, z, self._arrays[MODE_MAP_ONLY],
                                 np.zeros(self.n))
             if self.n == 1:
                 mode = MODE_MAP_ONLY
+        elif method == "gmapping":  # the first scan: the maps only (GMapping matches from the second on)
+            self._k.scan_update(self.maps, self.grid.geometry, self.poses, b, z, self._arrays[MODE_MAP_ONLY],
+                                np.zeros(self.n))
+            mode = MODE_MAP_ONLY
         else:
             self._k.scan_update(self.maps, self.grid.geometry, self.poses, b, z, self._arrays[mode], self._loglik)
+        if method == "gmapping":
+            (proposal_kernels if self.backend == "numba" else reference).hit_update(self.hits, self.grid.geometry,
+                                                                                    self.poses, ends)
         if mode != MODE_MAP_ONLY:
             self.log_weights += self._loglik
             self.log_score += self._loglik
@@ -251,11 +266,19 @@ class FastSLAM:
         self.n_updates += 1
         return self.neff
 
-    def _propose(self, pending, b, z):
+    def _gm_match(self, ends):
+        """GMapping's loop (proposal.gm_match): every particle's motion sample (predict) is hill-climbed on its own
+        map; self._loglik gets the likelihood at the match divided by ogain * N (GMapping's normalise)."""
+        matched = np.zeros(self.n, dtype=np.int64)
+        k = proposal_kernels if self.backend == "numba" else reference
+        k.gm_match(self.maps, self.hits, self.grid.geometry, self.poses, ends, self._settings, self._loglik, matched)
+        self._loglik /= self.proposal.ogain * self.n
+        self.n_matched += int(matched.sum())
+
+    def _propose(self, pending, ends):
         """The scan-matching proposal (proposal.py) from the poses before the last predict: every particle's pose
         is redrawn around its scan match, self._loglik gets log eta (the proposal's normaliser)."""
         prior, motion = pending
-        ends = scan_ends(b, z, self.grid.res)
         eps = self.rng.standard_normal((self.n, 3))
         matched = np.zeros(self.n, dtype=np.int64)
         k = proposal_kernels if self.backend == "numba" else reference
@@ -293,6 +316,10 @@ class FastSLAM:
             maps = np.zeros((self.n,) + new.shape, dtype=np.int8)
             maps[:, add[1] * TILE:add[1] * TILE + g.height, add[0] * TILE:add[0] * TILE + g.width] = self.maps
         self.maps = maps
+        if self.hits is not None:  # the mean end points: plain (N, H, W, 3) grids in either backend
+            hits = np.zeros((self.n,) + new.shape + (3,), dtype=np.int16)
+            hits[:, add[1] * TILE:add[1] * TILE + g.height, add[0] * TILE:add[0] * TILE + g.width] = self.hits
+            self.hits = hits
         self.grid = new
         self.n_grown += 1
 
@@ -300,6 +327,8 @@ class FastSLAM:
         idx = self._k.systematic_resample(w, float(self.rng.random()))
         parent, src, dst = self._k.plan_copies(idx)
         self._k.copy_maps(self.maps, src, dst)
+        if self.hits is not None:
+            self.hits[dst] = self.hits[src]
         self.poses[dst] = self.poses[src]
         self.log_score[dst] = self.log_score[src]
         self.log_weights[:] = 0.0
@@ -354,8 +383,10 @@ class FastSLAM:
 
     @property
     def bytes_per_particle(self) -> int:
-        """Map, pose, weight and per-step path (pose + parent) at the current length."""
-        return self.grid.bytes_per_map + 8 * 4 + len(self._history) * 32
+        """Map (and its mean end points, proposal "gmapping"), pose, weight and per-step path (pose + parent) at the
+        current length."""
+        hits = self.hits[0].nbytes if self.hits is not None else 0
+        return self.grid.bytes_per_map + hits + 8 * 4 + len(self._history) * 32
 
     def world_to_cell(self, x, y):
         return self.grid.world_to_cell(x, y)

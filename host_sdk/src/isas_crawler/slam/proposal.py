@@ -1,6 +1,9 @@
-"""The scan-matching proposal of Grisetti, Stachniss and Burgard 2007 ("Improved techniques for grid mapping with
-Rao-Blackwellized particle filters", IEEE T-RO 23(1)), the proposal behind GMapping, as numba kernels; the obvious
-version of each is in reference.py.
+"""Scan matching for dense scans (a laser), as numba kernels; the obvious version of each is in reference.py. Two
+ways, Proposal.kind: "gmapping" (the default for dense scans), GMapping's own loop as openslam's gridslamprocessor
+runs it (gm_match, at the end of this file: each particle's motion sample hill-climbed on its own map against the
+cells' mean end points, weighted by the likelihood at the match), and "scan_match", the improved proposal of
+Grisetti, Stachniss and Burgard 2007 ("Improved techniques for grid mapping with Rao-Blackwellized particle
+filters", IEEE T-RO 23(1)) as the paper writes it, described here:
 
 Per particle, from its pose x_{t-1} and the odometry step u ~ N(mean, cov) (body frame):
   1. the odometry guess x' = x_{t-1} + mean;
@@ -33,10 +36,12 @@ from numba import njit, prange
 from .grid import TILE_MASK, TILE_SHIFT
 
 (S_WINDOW, S_SIGMA, S_W_HIT, S_W_RAND, S_TEMPER, S_Q_OCC, S_STEP_T, S_STEP_R, S_REFINE, S_MAX_ITER, S_SAMPLE_T,
- S_SAMPLE_R, S_MIN_MATCHED, S_COUNT) = range(14)
+ S_SAMPLE_R, S_MIN_MATCHED, S_KERNEL, S_SCORE_SIGMA, S_LIK_SIGMA, S_NULL_LIK, S_COUNT) = range(18)
 
-PROPOSALS = ("auto", "odometry", "scan_match")
+PROPOSALS = ("auto", "odometry", "scan_match", "gmapping")
 DENSE_BEAMS = 32  # "auto": scan matching for scans of at least this many beams (a laser), odometry for fewer
+HIT_SCALE = 16384.0  # a cell's mean end point: int16 offsets from its centre in units of res / HIT_SCALE
+HIT_CAP = 255  # the mean is over a cell's hits, the last about HIT_CAP of them once it has more
 
 
 class Motion(NamedTuple):
@@ -51,8 +56,15 @@ class Motion(NamedTuple):
 @dataclass(frozen=True)
 class Proposal:
     """How particles are moved and weighted. kind "odometry": sample the motion model, weight by the scan (the
-    report's filter); "scan_match": the improved proposal above; "auto" (default): scan_match for dense scans
-    (at least DENSE_BEAMS beams), odometry otherwise.
+    report's filter); "scan_match": the improved proposal above; "gmapping": GMapping's own loop (gm_match below:
+    each particle's motion sample hill-climbed on its own map, weighted by the likelihood at the match);
+    "auto" (default): gmapping for dense scans (at least DENSE_BEAMS beams), odometry otherwise.
+
+    gmapping's fields: kernel (cells each side searched for an end point's cell), score_sigma (m^2: a beam scores
+    exp(-d^2 / score_sigma), GMapping's sigma), lik_sigma and null_lik (the weight: -d^2 / lik_sigma a matched
+    beam, null_lik / lik_sigma one that found no cell, GMapping's lsigma and nullLikelihood), ogain (the summed
+    log-likelihood is divided by ogain * N before it enters the weights, GMapping's obsSigmaGain), and step_t,
+    step_r, refine (GMapping's lstep, astep, iterations), max_iter, q_occ, min_matched as below.
 
     window (cells), sigma (m), w_hit, w_rand, temper: the likelihood field; q_occ: a cell at or above this
     log-odds step counts as occupied; step_t (m), step_r (rad): the hill climb's first steps, halved `refine` times
@@ -73,6 +85,11 @@ class Proposal:
     sample_t: float = 0.02
     sample_r: float = 0.01
     min_matched: float = 0.3
+    kernel: int = 1
+    score_sigma: float = 0.01
+    lik_sigma: float = 0.075
+    null_lik: float = -0.5
+    ogain: float = 3.0
 
     def __post_init__(self):
         if self.kind not in PROPOSALS:
@@ -85,10 +102,20 @@ class Proposal:
             raise ValueError("proposal: step_t and step_r must be > 0, refine >= 0, max_iter >= 1")
         if not (self.sample_t > 0 and self.sample_r > 0 and 0 <= self.min_matched <= 1):
             raise ValueError("proposal: sample_t, sample_r > 0 and min_matched in [0, 1]")
+        if not (0 <= self.kernel <= 3 and self.score_sigma > 0 and self.lik_sigma > 0 and self.null_lik <= 0
+                and self.ogain > 0):
+            raise ValueError("proposal: need 0 <= kernel <= 3, score_sigma, lik_sigma, ogain > 0, null_lik <= 0")
+
+    def method(self, n_beams: int) -> str:
+        """How a scan of n_beams is used: "odometry", "scan_match" or "gmapping" (kind "auto": gmapping for a
+        dense scan)."""
+        if self.kind == "auto":
+            return "gmapping" if n_beams >= DENSE_BEAMS else "odometry"
+        return self.kind
 
     def matches(self, n_beams: int) -> bool:
-        """Whether a scan of n_beams is matched (kind "auto": a dense scan)."""
-        return self.kind == "scan_match" or (self.kind == "auto" and n_beams >= DENSE_BEAMS)
+        """Whether a scan of n_beams is matched."""
+        return self.method(n_beams) != "odometry"
 
     def vector(self) -> np.ndarray:
         v = np.zeros(S_COUNT)
@@ -97,6 +124,8 @@ class Proposal:
         v[S_Q_OCC], v[S_STEP_T], v[S_STEP_R], v[S_REFINE], v[S_MAX_ITER] = (self.q_occ, self.step_t, self.step_r,
                                                                             self.refine, self.max_iter)
         v[S_SAMPLE_T], v[S_SAMPLE_R], v[S_MIN_MATCHED] = self.sample_t, self.sample_r, self.min_matched
+        v[S_KERNEL], v[S_SCORE_SIGMA], v[S_LIK_SIGMA], v[S_NULL_LIK] = (self.kernel, self.score_sigma, self.lik_sigma,
+                                                                        self.null_lik)
         return v
 
 
@@ -124,6 +153,19 @@ def _cell(cells, grid, i, j):
                  + ((j >> TILE_SHIFT) << (2 * TILE_SHIFT)) + (j & TILE_MASK)]
 
 
+@njit(cache=True, inline="always")
+def _end_cell(grid, x, y, c, s, ends, b, inv):
+    """End point b of a scan from pose (x, y), (c, s) the heading's cos and sin: its map position (ex, ey), its cell
+    (ei, ej) and the offset (fi, fj) to the cell of its point one step back along the beam."""
+    ex = x + c * ends[b, 0] - s * ends[b, 1]
+    ey = y + s * ends[b, 0] + c * ends[b, 1]
+    fx = x + c * ends[b, 2] - s * ends[b, 3]
+    fy = y + s * ends[b, 2] + c * ends[b, 3]
+    ei = int(math.floor((ey - grid.y0) * inv))
+    ej = int(math.floor((ex - grid.x0) * inv))
+    return ex, ey, ei, ej, int(math.floor((fy - grid.y0) * inv)) - ei, int(math.floor((fx - grid.x0) * inv)) - ej
+
+
 @njit(cache=True)
 def field_log_likelihood(cells, grid, x, y, th, ends, settings):
     """(log p(z | m, pose) of the likelihood field, beams that found a cell) for one pose."""
@@ -137,14 +179,7 @@ def field_log_likelihood(cells, grid, x, y, th, ends, settings):
     ll = 0.0
     n_match = 0
     for b in range(ends.shape[0]):
-        ex = x + c * ends[b, 0] - s * ends[b, 1]
-        ey = y + s * ends[b, 0] + c * ends[b, 1]
-        fx = x + c * ends[b, 2] - s * ends[b, 3]
-        fy = y + s * ends[b, 2] + c * ends[b, 3]
-        ei = int(math.floor((ey - grid.y0) * inv))
-        ej = int(math.floor((ex - grid.x0) * inv))
-        fi = int(math.floor((fy - grid.y0) * inv)) - ei
-        fj = int(math.floor((fx - grid.x0) * inv)) - ej
+        ex, ey, ei, ej, fi, fj = _end_cell(grid, x, y, c, s, ends, b, inv)
         best = cap2
         found = k  # ring by ring (ring r: the cells r steps away in x or y): once ring f holds a candidate, ring
         for r in range(k + 1):  # f + 1 may hold a nearer one but ring f + 2 cannot (for f <= 1: (f + 1/2) sqrt 2
@@ -279,3 +314,115 @@ def scan_match(maps, grid, prior, ends, motion, eps, settings, poses, loglik, ma
         poses[p, 0], poses[p, 1], poses[p, 2] = x, y, th
         loglik[p] = ll
         matched[p] = 1 if ok else 0
+
+
+# -- GMapping's loop (Grisetti et al. 2007 as openslam's gridslamprocessor runs it) --------------------------------
+# Per particle: the pose drawn from the motion model is the start of a hill climb on the particle's own map (the
+# score: sum over beams of exp(-d^2 / score_sigma), d from the end point to the mean end point of the nearest cell
+# of its (2 kernel + 1)^2 neighbourhood that is occupied and whose cell one step back along the beam is not); the
+# match replaces the pose when min_matched of the beams found a cell; the weight grows by the likelihood at the
+# final pose (sum of -d^2 / lik_sigma, null_lik / lik_sigma for a beam that found none), tempered by the caller
+# (1 / (ogain N), GMapping's normalise). Each map keeps, beside its log-odds, the mean end point of every cell
+# (hits: (N, H, W, 3) int16, row-major: x and y offsets from the cell's centre in units of res / HIT_SCALE, the
+# count of hits, capped at HIT_CAP), so matching is not limited to cell centres.
+
+
+@njit(cache=True)
+def gm_score(cells, hits, grid, x, y, th, ends, settings):
+    """(score, log-likelihood, beams that found a cell) of one pose: the sums described above."""
+    k = int(settings[S_KERNEL])
+    q_occ = int(settings[S_Q_OCC])
+    inv_ss = 1.0 / settings[S_SCORE_SIGMA]
+    inv_ls = 1.0 / settings[S_LIK_SIGMA]
+    unit = grid.res / HIT_SCALE
+    c, s = math.cos(th), math.sin(th)
+    inv = 1.0 / grid.res
+    score = 0.0
+    ll = 0.0
+    n_match = 0
+    for b in range(ends.shape[0]):
+        ex, ey, ei, ej, fi, fj = _end_cell(grid, x, y, c, s, ends, b, inv)
+        best = math.inf
+        for di in range(-k, k + 1):
+            for dj in range(-k, k + 1):
+                i, j = ei + di, ej + dj
+                if _cell(cells, grid, i, j) >= q_occ and _cell(cells, grid, i + fi, j + fj) < q_occ:
+                    dx = grid.x0 + (j + 0.5) * grid.res + hits[i, j, 0] * unit - ex
+                    dy = grid.y0 + (i + 0.5) * grid.res + hits[i, j, 1] * unit - ey
+                    best = min(best, dx * dx + dy * dy)
+        if best < math.inf:
+            score += math.exp(-best * inv_ss)
+            ll -= best * inv_ls
+            n_match += 1
+        else:
+            ll += settings[S_NULL_LIK] * inv_ls
+    return score, ll, n_match
+
+
+@njit(cache=True)
+def gm_optimize(cells, hits, grid, x, y, th, ends, settings):
+    """GMapping's ScanMatcher::optimize: from (x, y, th), the best of the six moves +-step in map x, y and heading
+    replaces the pose while it raises the score; when none does, the steps halve, until they have halved `refine`
+    times and no move helps (at most max_iter rounds). Returns the pose and its score."""
+    cur = gm_score(cells, hits, grid, x, y, th, ends, settings)[0]
+    best = -1.0
+    st, sr = settings[S_STEP_T], settings[S_STEP_R]
+    refinement = 0
+    for _ in range(int(settings[S_MAX_ITER])):
+        if best >= cur:
+            refinement += 1
+            st *= 0.5
+            sr *= 0.5
+        best = cur
+        bx, by, bth = x, y, th
+        for m in range(6):
+            cx = x + (st if m == 0 else -st if m == 1 else 0.0)
+            cy = y + (-st if m == 2 else st if m == 3 else 0.0)
+            cth = th + (sr if m == 4 else -sr if m == 5 else 0.0)
+            sc = gm_score(cells, hits, grid, cx, cy, cth, ends, settings)[0]
+            if sc > cur:
+                cur, bx, by, bth = sc, cx, cy, cth
+        x, y, th = bx, by, bth
+        if not (cur > best or refinement < int(settings[S_REFINE])):
+            break
+    return x, y, _wrap(th), cur
+
+
+@njit(cache=True, parallel=True)
+def gm_match(maps, hits, grid, poses, ends, settings, loglik, matched):
+    """GMapping's scanMatch for every particle (parallel over particles): poses (the motion samples) in, the matched
+    poses out where the match held; loglik: the likelihood at the final pose (untempered); matched: 1 or 0."""
+    n_min = settings[S_MIN_MATCHED] * ends.shape[0]
+    for p in prange(maps.shape[0]):
+        x, y, th, _ = gm_optimize(maps[p], hits[p], grid, poses[p, 0], poses[p, 1], poses[p, 2], ends, settings)
+        _, ll, n = gm_score(maps[p], hits[p], grid, x, y, th, ends, settings)
+        if ends.shape[0] > 0 and n >= n_min:
+            poses[p, 0], poses[p, 1], poses[p, 2] = x, y, th
+            matched[p] = 1
+        else:
+            _, ll, n = gm_score(maps[p], hits[p], grid, poses[p, 0], poses[p, 1], poses[p, 2], ends, settings)
+            matched[p] = 0
+        loglik[p] = ll
+
+
+@njit(cache=True, parallel=True)
+def hit_update(hits, grid, poses, ends):
+    """Every particle's mean end points after a scan from its pose: the cell holding each end point moves its mean
+    by (end - mean) / n, n its hits so far (capped at HIT_CAP), rounded to the int16 unit."""
+    unit = grid.res / HIT_SCALE
+    inv = 1.0 / grid.res
+    for p in prange(hits.shape[0]):
+        c, s = math.cos(poses[p, 2]), math.sin(poses[p, 2])
+        for b in range(ends.shape[0]):
+            ex = poses[p, 0] + c * ends[b, 0] - s * ends[b, 1]
+            ey = poses[p, 1] + s * ends[b, 0] + c * ends[b, 1]
+            i = int(math.floor((ey - grid.y0) * inv))
+            j = int(math.floor((ex - grid.x0) * inv))
+            if i < 0 or j < 0 or i >= grid.height or j >= grid.width:
+                continue
+            n = min(int(hits[p, i, j, 2]) + 1, HIT_CAP)
+            ox = (ex - grid.x0 - (j + 0.5) * grid.res) / unit
+            oy = (ey - grid.y0 - (i + 0.5) * grid.res) / unit
+            hits[p, i, j, 0] = int(round(hits[p, i, j, 0] + (ox - hits[p, i, j, 0]) / n))
+            hits[p, i, j, 1] = int(round(hits[p, i, j, 1] + (oy - hits[p, i, j, 1]) / n))
+            hits[p, i, j, 2] = n

@@ -325,3 +325,90 @@ def scan_match(maps, grid, prior, ends, motion, eps, settings, poses, loglik, ma
         poses[p] = (x, y, wrap_angle(th))
         loglik[p] = lw.max() + math.log(eta)
         matched[p] = 1
+
+
+# -- GMapping's loop (proposal.gm_*) ------------------------------------------------------------------------------
+
+def gm_score(q, hits, grid, x, y, th, ends, settings):
+    """proposal.gm_score on an (H, W) map: each end point's neighbourhood as index arrays."""
+    from .proposal import HIT_SCALE, S_KERNEL, S_LIK_SIGMA, S_NULL_LIK, S_Q_OCC, S_SCORE_SIGMA
+    k, q_occ, res = int(settings[S_KERNEL]), settings[S_Q_OCC], grid.res
+    unit, inv = res / HIT_SCALE, 1.0 / res
+    c, s = math.cos(th), math.sin(th)
+
+    def at(i, j):
+        inside = (i >= 0) & (j >= 0) & (i < grid.height) & (j < grid.width)
+        return np.where(inside, q[np.clip(i, 0, grid.height - 1), np.clip(j, 0, grid.width - 1)], 0)
+
+    score, ll, n_match = 0.0, 0.0, 0
+    offs = np.arange(-k, k + 1)
+    for ex0, ey0, fx0, fy0 in ends:
+        ex, ey = x + c * ex0 - s * ey0, y + s * ex0 + c * ey0
+        fx, fy = x + c * fx0 - s * fy0, y + s * fx0 + c * fy0
+        ei, ej = math.floor((ey - grid.y0) * inv), math.floor((ex - grid.x0) * inv)
+        fi, fj = math.floor((fy - grid.y0) * inv) - ei, math.floor((fx - grid.x0) * inv) - ej
+        ii, jj = np.meshgrid(ei + offs, ej + offs, indexing="ij")
+        ok = (at(ii, jj) >= q_occ) & (at(ii + fi, jj + fj) < q_occ)
+        if not ok.any():
+            ll += settings[S_NULL_LIK] / settings[S_LIK_SIGMA]
+            continue
+        i, j = ii[ok], jj[ok]
+        dx = grid.x0 + (j + 0.5) * res + hits[i, j, 0] * unit - ex
+        dy = grid.y0 + (i + 0.5) * res + hits[i, j, 1] * unit - ey
+        best = float((dx * dx + dy * dy).min())
+        score += math.exp(-best / settings[S_SCORE_SIGMA])
+        ll -= best / settings[S_LIK_SIGMA]
+        n_match += 1
+    return score, ll, n_match
+
+
+def gm_optimize(q, hits, grid, x, y, th, ends, settings):
+    from .proposal import S_MAX_ITER, S_REFINE, S_STEP_R, S_STEP_T
+    cur, best = gm_score(q, hits, grid, x, y, th, ends, settings)[0], -1.0
+    st, sr, refinement = settings[S_STEP_T], settings[S_STEP_R], 0
+    for _ in range(int(settings[S_MAX_ITER])):
+        if best >= cur:
+            refinement, st, sr = refinement + 1, st * 0.5, sr * 0.5
+        best = cur
+        moves = [(st, 0.0, 0.0), (-st, 0.0, 0.0), (0.0, -st, 0.0), (0.0, st, 0.0), (0.0, 0.0, sr), (0.0, 0.0, -sr)]
+        scores = [gm_score(q, hits, grid, x + a, y + b, th + r, ends, settings)[0] for a, b, r in moves]
+        top = max(range(6), key=lambda m: (scores[m], -m))  # the first of equal bests, as the kernel keeps it
+        if scores[top] > cur:
+            cur = scores[top]
+            x, y, th = x + moves[top][0], y + moves[top][1], th + moves[top][2]
+        if not (cur > best or refinement < int(settings[S_REFINE])):
+            break
+    return x, y, wrap_angle(th), cur
+
+
+def gm_match(maps, hits, grid, poses, ends, settings, loglik, matched):
+    """proposal.gm_match on (N, H, W) maps, one particle after the other."""
+    from .proposal import S_MIN_MATCHED
+    for p in range(maps.shape[0]):
+        x, y, th, _ = gm_optimize(maps[p], hits[p], grid, *poses[p], ends, settings)
+        _, ll, n = gm_score(maps[p], hits[p], grid, x, y, th, ends, settings)
+        if len(ends) and n >= settings[S_MIN_MATCHED] * len(ends):
+            poses[p], matched[p] = (x, y, th), 1
+        else:
+            ll, matched[p] = gm_score(maps[p], hits[p], grid, *poses[p], ends, settings)[1], 0
+        loglik[p] = ll
+
+
+def hit_update(hits, grid, poses, ends):
+    """proposal.hit_update, one end point after the other."""
+    from .proposal import HIT_CAP, HIT_SCALE
+    unit = grid.res / HIT_SCALE
+    for p in range(hits.shape[0]):
+        x, y, th = poses[p]
+        c, s = math.cos(th), math.sin(th)
+        for ex0, ey0, _, _ in ends:
+            ex, ey = x + c * ex0 - s * ey0, y + s * ex0 + c * ey0
+            inv = 1.0 / grid.res  # as the kernel computes it
+            i, j = math.floor((ey - grid.y0) * inv), math.floor((ex - grid.x0) * inv)
+            if not (0 <= i < grid.height and 0 <= j < grid.width):
+                continue
+            h = hits[p, i, j]
+            n = min(int(h[2]) + 1, HIT_CAP)
+            o = np.array([(ex - grid.x0 - (j + 0.5) * grid.res) / unit, (ey - grid.y0 - (i + 0.5) * grid.res) / unit])
+            h[0], h[1] = (round(float(h[0] + (o[0] - h[0]) / n)), round(float(h[1] + (o[1] - h[1]) / n)))
+            h[2] = n
