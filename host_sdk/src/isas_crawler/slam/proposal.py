@@ -86,7 +86,7 @@ class Proposal:
     sample_r: float = 0.01
     min_matched: float = 0.3
     kernel: int = 1
-    score_sigma: float = 0.01
+    score_sigma: float = 0.05
     lik_sigma: float = 0.075
     null_lik: float = -0.5
     ogain: float = 3.0
