@@ -39,7 +39,24 @@ def test_the_simulator_is_still_one_attribute_away():
     assert "numpy" in loaded_after("import isas_crawler\nisas_crawler.SimCrawler")
 
 
-def test_the_command_line_starts_without_numba():
-    # every `crawler …` builds the whole parser first: `crawler call` and `crawler status` must not wait for numba
-    assert not {"numba", "llvmlite", "matplotlib", "cv2"} & set(loaded_after(
-        "from isas_crawler import cli\ncli.build_parser()"))
+def test_the_command_line_starts_without_numpy():
+    # every `crawler …` builds the whole parser first: `crawler call` and `crawler status` must wait for none of them
+    assert loaded_after("from isas_crawler import cli\ncli.build_parser()") == []
+    assert loaded_after("from isas_crawler import cli\ncli.build_parser().parse_args(['status', 'twin-url'])") == []
+
+
+def test_the_lazy_options_still_show_and_take_their_values(capsys):
+    # --physics-off lists physics.EFFECTS and --distances defaults to calibrate.REPORT_DISTANCES, both read late
+    from isas_crawler import cli
+    from isas_crawler.calibrate import REPORT_DISTANCES
+    from isas_crawler.physics import EFFECTS
+    parser = cli.build_parser()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["sim", "--help"])
+    shown = " ".join(capsys.readouterr().out.split())
+    assert f"switch physical effects off one at a time: {', '.join(EFFECTS)}" in shown
+    assert parser.parse_args(["sim", "--physics-off", "ghosts,slips"]).physics_off == "ghosts,slips"
+    sonar = ["calibrate", "sonar", "--target", "sim"]
+    assert parser.parse_args(sonar).distances is None              # cmd_calibrate_sonar then takes the report's
+    assert parser.parse_args(sonar + ["--distances", "0.1,0.5"]).distances == [0.1, 0.5]
+    assert REPORT_DISTANCES[0] == 0.02 and REPORT_DISTANCES[-1] == 2.0

@@ -44,14 +44,29 @@ def _add_target(p, positional=True):
     add_physics_options(p, "the simulated crawler's")
 
 
+class _PhysicsOff(argparse.Action):
+    """--physics-off: stores its value; its help lists physics.EFFECTS, read only when the help is shown, since
+    physics.py loads numpy and every `crawler …` builds the whole parser (docs/architecture.md, the import graph)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+
+    @property
+    def help(self):
+        from .physics import EFFECTS
+        return f"switch physical effects off one at a time: {', '.join(EFFECTS)}"
+
+    @help.setter
+    def help(self, _value):
+        pass  # argparse.Action.__init__ assigns help=None; the text above is the help
+
+
 def add_physics_options(p, whose="the"):
     """--ideal and --physics-off: the world a simulated crawler (or the twin) lives in (physics.py)."""
-    from .physics import EFFECTS
     p.add_argument("--ideal", action="store_true",
                    help=f"{whose} world without physics: the nearest wall in the cone plus Gaussian noise, the "
                         "profiles' Gaussian steps (default: the physical world, docs/slam.md)")
-    p.add_argument("--physics-off", metavar="EFFECT[,EFFECT]",
-                   help=f"switch physical effects off one at a time: {', '.join(EFFECTS)}")
+    p.add_argument("--physics-off", metavar="EFFECT[,EFFECT]", action=_PhysicsOff)
 
 
 def _fail(msg, code=2) -> int:
@@ -163,7 +178,8 @@ def cmd_calibrate_sonar(args) -> int:
                 from .sim import SimCrawler
                 place = (_sim_wall_placer(c, args.sensor) if isinstance(c, SimCrawler)
                          else _operator_placer(args.sensor, args.yes))
-                readings = calibrate.collect_sonar(c, args.distances, args.sensor, args.repeats, args.readings, place)
+                distances = args.distances or list(calibrate.REPORT_DISTANCES)
+                readings = calibrate.collect_sonar(c, distances, args.sensor, args.repeats, args.readings, place)
             if args.save_csv:
                 calibrate.write_sonar_csv(readings, args.save_csv)
         else:
@@ -272,11 +288,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--repeats", type=int, default=20, help="measurements per distance or profile (default 20)")
         p.set_defaults(func=func)
         if name == "sonar":
-            from .calibrate import REPORT_DISTANCES
             p.add_argument("--from-csv", metavar="CSV", help="fit recorded readings (columns distance_m,reading_m)")
             p.add_argument("--save-csv", "--save-readings", metavar="CSV", help="also write the readings taken")
             p.add_argument("--sensor", type=int, default=0, choices=range(4), help="sonar 0-3 (default 0, front)")
-            p.add_argument("--distances", type=_distances, default=list(REPORT_DISTANCES), metavar="M,M,...",
+            # default None: calibrate.REPORT_DISTANCES, taken when the command runs (calibrate.py loads numpy)
+            p.add_argument("--distances", type=_distances, metavar="M,M,...",
                            help="known distances in metres (default the report's 0.02 ... 2.0)")
             p.add_argument("--readings", "--samples", type=_readings_or_csv, default=10, metavar="N",
                            help="readings per US request (default 10)")

@@ -8,7 +8,8 @@ flash, reset the AVR and stop the Bridge daemon, as the Yún's scripts do over i
 import logging
 import os
 import socket
-import threading
+
+from .service import ServiceThread
 
 log = logging.getLogger("isas_crawler.twin.mcu")
 
@@ -37,16 +38,15 @@ class Output:
         self._send("err", text)
 
 
-class McuService:
+class McuService(ServiceThread):
     """Serves `handlers` {verb: fn(argument, Output) -> exit status} on a Unix socket, one client at a time."""
 
     def __init__(self, path, handlers):
+        super().__init__("twin-mcu")
         self.path = str(path)
         self.handlers = dict(handlers)
         self.requests = []               # (verb, argument, exit status) of every request served
         self._sock = None
-        self._thread = None
-        self._stop = threading.Event()
 
     def start(self):
         if os.path.exists(self.path):
@@ -56,14 +56,11 @@ class McuService:
         os.chmod(self.path, 0o666)       # NOTE: the login's user namespace maps an unprivileged uid to its root
         self._sock.listen(4)
         self._sock.settimeout(0.1)
-        self._thread = threading.Thread(target=self._run, name="twin-mcu", daemon=True)
-        self._thread.start()
+        self.start_thread()
         return self
 
     def stop(self):
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5.0)
+        self.stop_thread()
         if self._sock is not None:
             self._sock.close()
             self._sock = None

@@ -25,10 +25,10 @@ import os
 import select
 import struct
 import termios
-import threading
 import time
 
 from ..deploy.image import APP_SECTION_BYTES, FLASH_BYTES, SIGNATURE, Image
+from .service import ServiceThread
 
 log = logging.getLogger("isas_crawler.twin.usb")
 
@@ -67,10 +67,11 @@ class _Inotify:
         os.close(self.fd)
 
 
-class UsbPort:
+class UsbPort(ServiceThread):
     """The pty for `twin` (a started Twin); `.path` is what avrdude's -P takes."""
 
     def __init__(self, twin):
+        super().__init__("twin-usb")
         self.twin = twin
         self.master, slave = os.openpty()
         self.path = os.ttyname(slave)
@@ -83,19 +84,14 @@ class UsbPort:
         self.sessions = []            # (pages written, exit reason) of each bootloader session, in order
         self._opened = 0              # slave opens not yet closed (from inotify)
         self._stale = 0               # of those, opened on the bootloader's "device", which is gone since
-        self._stop = threading.Event()
-        self._thread = None
         self._reset_session()
 
     def start(self):
-        self._thread = threading.Thread(target=self._run, name="twin-usb", daemon=True)
-        self._thread.start()
+        self.start_thread()
         return self
 
     def stop(self):
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5.0)
+        self.stop_thread()
         if self.in_bootloader:
             self._leave("twin stopped")
         self.watch.close()
