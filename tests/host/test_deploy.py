@@ -126,3 +126,14 @@ def test_unreachable_host_is_a_clear_error(tmp_path, capsys):
     assert "unreachable" in capsys.readouterr().err
     assert main(["provision", "--host", "no-such-host.invalid", "--rest", "open", "--connect-timeout", "3"]) == 3
     assert "no such host" in capsys.readouterr().err
+
+
+def test_provision_and_flash_help_list_every_exit_status(capsys):
+    from isas_crawler.deploy.ssh import DeployError
+    for command in ("provision", "flash"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        shown = " ".join(capsys.readouterr().out.split())
+        for error in (DeployError, *DeployError.__subclasses__()):
+            assert f"{error.exit_code} {error.meaning}" in shown, (command, error)
+    assert sorted(e.exit_code for e in DeployError.__subclasses__()) == [3, 4, 5, 6, 7]

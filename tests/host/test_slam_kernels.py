@@ -344,6 +344,18 @@ def _erode(m):
     return ~_dilate(~m)
 
 
+def assert_one_beam_matches_the_reference(base, g, pose, beam, z, params, case):
+    """One beam from pose on a copy of map base: the kernel's map bit-identical to the reference's and its
+    log-likelihood equal (case names the trial in a failure)."""
+    m_r = base.copy()
+    ll_r = R.beam_log_likelihood(m_r, g.geometry, pose, beam, z, arrays(params))
+    R.beam_map_update(m_r, g.geometry, pose, beam, z, arrays(params, MODE_MAP_ONLY))
+    m_k = to_tiles(base)
+    ll_k, _, _ = K.beam_update(m_k, g.geometry, pose, beam, z, arrays(params))
+    assert np.array_equal(from_tiles(m_k, g.height, g.width), m_r), case
+    assert ll_k == pytest.approx(ll_r, rel=1e-12, abs=1e-12), case
+
+
 def test_cone_cells_match_the_reference_for_many_geometries():
     """One beam at a time on a map with walls: exact angles (0, 45, 90 degrees: the rows' bounds meet cell centres),
     narrow to wide cones, short to long readings and no echo, sensors near the grid's edge; maps bit-identical
@@ -361,13 +373,7 @@ def test_cone_cells_match_the_reference_for_many_geometries():
         cone = math.radians(rng.choice([0.5, 5.0, 15.0, 60.0, 150.0]))
         beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=cone, max_range=1.0)], NOISE)[0]
         z = math.nan if trial % 7 == 0 else rng.uniform(0.02, 1.1)
-        m_r = base.copy()
-        ll_r = R.beam_log_likelihood(m_r, g.geometry, pose, beam, z, arrays(params))
-        R.beam_map_update(m_r, g.geometry, pose, beam, z, arrays(params, MODE_MAP_ONLY))
-        m_k = to_tiles(base)
-        ll_k, _, _ = K.beam_update(m_k, g.geometry, pose, beam, z, arrays(params))
-        assert np.array_equal(from_tiles(m_k, g.height, g.width), m_r), (trial, pose, cone, z)
-        assert ll_k == pytest.approx(ll_r, rel=1e-12, abs=1e-12), (trial, pose, cone, z)
+        assert_one_beam_matches_the_reference(base, g, pose, beam, z, params, (trial, pose, cone, z))
 
 
 def test_stop_at_walls_matches_reference_and_stops_a_body_at_its_own_map():
@@ -432,13 +438,7 @@ def test_long_beams_over_grids_of_every_aspect_ratio_match_the_reference(shape):
         beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=cone, max_range=2 * diag)], NOISE)[0]
         pose = np.array([rng.uniform(-0.6, 0.6) * w * 0.02, rng.uniform(-0.6, 0.6) * h * 0.02, ang])
         z = math.nan if trial % 9 == 0 else rng.uniform(0.5, 1.5) * diag
-        m_r = base.copy()
-        ll_r = R.beam_log_likelihood(m_r, g.geometry, pose, beam, z, arrays(params))
-        R.beam_map_update(m_r, g.geometry, pose, beam, z, arrays(params, MODE_MAP_ONLY))
-        m_k = to_tiles(base)
-        ll_k, _, _ = K.beam_update(m_k, g.geometry, pose, beam, z, arrays(params))
-        assert np.array_equal(from_tiles(m_k, g.height, g.width), m_r), (trial, pose, cone, z)
-        assert ll_k == pytest.approx(ll_r, rel=1e-12, abs=1e-12), (trial, pose, cone, z)
+        assert_one_beam_matches_the_reference(base, g, pose, beam, z, params, (trial, pose, cone, z))
     # the whole filter on the same grid: many long beams per scan through scan_update's per-chunk scratch
     beams = beam_array([NS(x=0.0, y=0.0, angle=a, cone=math.radians(0.5), max_range=2 * diag)
                         for a in np.linspace(-math.pi, math.pi, 90, endpoint=False)], NOISE)

@@ -97,15 +97,40 @@ static int p_double(const char *s, double lo, double hi, double *v)
 	return 0;
 }
 
-/* bytes as hex digits after the reply's first k characters (as far as the reply has room) */
-static void put_hex(out_t *o, size_t k, const uint8_t *b, size_t n)
+/* a reply of bytes (eeprom, flash_read): the printf-formatted head, then the bytes as hex digits (as far as the
+ * reply has room) */
+static run_t reply_hex(out_t *o, const uint8_t *b, size_t n, const char *fmt, ...)
+	__attribute__((format(printf, 4, 5)));
+static run_t reply_hex(out_t *o, const uint8_t *b, size_t n, const char *fmt, ...)
 {
 	static const char hx[] = "0123456789abcdef";
+	va_list ap;
+	va_start(ap, fmt);
+	int head = vsnprintf(o->buf, o->n, fmt, ap);
+	va_end(ap);
+	size_t k = head < 0 ? 0 : (size_t)head < o->n ? (size_t)head : o->n - 1;
 	for (size_t i = 0; i < n && k + 3 < o->n; i++) {
 		o->buf[k++] = hx[b[i] >> 4];
 		o->buf[k++] = hx[b[i] & 15];
 	}
 	o->buf[k] = 0;
+	return RUN_ON;
+}
+
+/* the arguments of a write (eeprom_write, flash_write): an address 0..last, then 1..max bytes as hex digits;
+ * 0, or -1 with the range error written into o */
+static int p_write(char **argv, long long last, const char *where, uint8_t *b, size_t max, long long *a, size_t *l,
+		out_t *o)
+{
+	if (p_long(argv[1], 0, last, a)) {
+		range(o, where);
+		return -1;
+	}
+	if (hex_decode(argv[2], b, max, l)) {
+		range(o, "hex: 1..128 bytes, even digit count");
+		return -1;
+	}
+	return 0;
 }
 
 static int p_sensor(const char *s, long long *v)
@@ -396,8 +421,7 @@ static run_t c_eeprom(int argc, char **argv, out_t *o)
 		return range(o, "length 1..128");
 	if (eeprom_read(g_avr, (uint32_t)a, b, (size_t)l))
 		return range(o, "beyond the EEPROM");
-	put_hex(o, (size_t)snprintf(o->buf, o->n, "ok eeprom addr=0x%03llx ", a), b, (size_t)l);
-	return RUN_ON;
+	return reply_hex(o, b, (size_t)l, "ok eeprom addr=0x%03llx ", a);
 }
 
 static run_t c_eeprom_write(int argc, char **argv, out_t *o)
@@ -406,10 +430,8 @@ static run_t c_eeprom_write(int argc, char **argv, out_t *o)
 	long long a;
 	uint8_t b[128];
 	size_t l;
-	if (p_long(argv[1], 0, g_avr->e2end, &a))
-		return range(o, "address 0..e2end");
-	if (hex_decode(argv[2], b, sizeof b, &l))
-		return range(o, "hex: 1..128 bytes, even digit count");
+	if (p_write(argv, g_avr->e2end, "address 0..e2end", b, sizeof b, &a, &l, o))
+		return RUN_ON;
 	if (eeprom_write(g_avr, (uint32_t)a, b, l))
 		return range(o, "beyond the EEPROM");
 	return reply(o, "ok eeprom_write addr=0x%03llx n=%zu", a, l);
@@ -463,8 +485,7 @@ static run_t c_flash_read(int argc, char **argv, out_t *o)
 	if (p_long(argv[2], 1, size, &l) || a + l > size)
 		return range(o, "length 1..32768, within the flash");
 	flash_read((uint32_t)a, b, (size_t)l);
-	put_hex(o, (size_t)snprintf(o->buf, o->n, "ok flash_read addr=0x%04llx n=%lld ", a, l), b, (size_t)l);
-	return RUN_ON;
+	return reply_hex(o, b, (size_t)l, "ok flash_read addr=0x%04llx n=%lld ", a, l);
 }
 
 static run_t c_flash_write(int argc, char **argv, out_t *o)
@@ -475,10 +496,9 @@ static run_t c_flash_write(int argc, char **argv, out_t *o)
 	size_t l;
 	if (!rig_held())
 		return state(o, "flash_write needs the AVR held in reset (hold), as a bootloader has it");
-	if (p_long(argv[1], 0, (long long)flash_app_bytes() - 1, &a))
-		return range(o, "address within the application section");
-	if (hex_decode(argv[2], b, sizeof b, &l))
-		return range(o, "hex: 1..128 bytes, even digit count");
+	if (p_write(argv, (long long)flash_app_bytes() - 1, "address within the application section", b, sizeof b, &a,
+			&l, o))
+		return RUN_ON;
 	if (flash_program((uint32_t)a, b, l))
 		return range(o, "data beyond the application section");
 	return reply(o, "ok flash_write addr=0x%04llx n=%zu", a, l);

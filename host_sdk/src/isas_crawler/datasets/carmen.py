@@ -37,13 +37,17 @@ OLD_LASER_START = -math.pi / 2
 OLD_LASER_MAX_RANGE = 81.83
 
 
-class CarmenError(ValueError):
-    """A line of a CARMEN log that does not parse: the message names the file, the line and what was expected."""
+class LineError(ValueError):
+    """A line of a dataset file that does not parse: the message names the file, the line and what was expected."""
 
     def __init__(self, path, line_no: int, message: str):
         super().__init__(f"{path}:{line_no}: {message}")
         self.path = str(path)
         self.line_no = line_no
+
+
+class CarmenError(LineError):
+    """A line of a CARMEN log that does not parse."""
 
 
 @dataclass(frozen=True)
@@ -111,6 +115,16 @@ def open_text(path):
     if magic == b"\x1f\x8b":
         return gzip.open(path, "rt", encoding="ascii", errors="replace")
     return open(path, "rt", encoding="ascii", errors="replace")
+
+
+def data_lines(path):
+    """(line number, blank-separated fields) of each line of a log or relations file that holds more than a `#`
+    comment or blanks (plain or gzip, as open_text)."""
+    with open_text(path) as stream:
+        for line_no, line in enumerate(stream, 1):
+            text = line.split("#", 1)[0].strip()
+            if text:
+                yield line_no, text.split()
 
 
 class _Fields:
@@ -241,33 +255,28 @@ def read_carmen(path, max_range: float | None = None) -> CarmenLog:
     OLD_LASER_MAX_RANGE, the SICK's no-echo value); the new format carries its own."""
     log = CarmenLog(str(path))
     old_max = OLD_LASER_MAX_RANGE if max_range is None else float(max_range)
-    with open_text(path) as stream:
-        for line_no, line in enumerate(stream, 1):
-            text = line.split("#", 1)[0].strip()
-            if not text:
-                continue
-            parts = text.split()
-            tag = parts[0]
-            f = _Fields(path, line_no, parts)
-            if tag in OLD_LASERS:
-                offset = _param_float(log, OLD_LASERS[tag], path, line_no)
-                mount = (offset, 0.0, 0.0) if tag == "FLASER" else (-offset, 0.0, math.pi)
-                log.scans.append(_old_laser(f, tag, mount, old_max))
-            elif tag in NEW_LASERS:
-                log.scans.append(_new_laser(f, tag))
-            elif tag == "ODOM":
-                pose = f.pose("odometry")
-                tv, rv = f.number("tv"), f.number("rv")
-                f.number("accel")
-                log.odometry.append(Odometry(f.stamps(), pose, tv, rv, line_no))
-            elif tag == "PARAM":
-                if len(parts) < 3:
-                    f.fail("expected PARAM name value")
-                log.params[parts[1]] = parts[2]
-            elif tag[0].isalpha() and tag.replace("_", "").isalnum():
-                log.skipped[tag] = log.skipped.get(tag, 0) + 1
-            else:
-                raise CarmenError(path, line_no, f"not a CARMEN record: {tag!r}")
+    for line_no, parts in data_lines(path):
+        tag = parts[0]
+        f = _Fields(path, line_no, parts)
+        if tag in OLD_LASERS:
+            offset = _param_float(log, OLD_LASERS[tag], path, line_no)
+            mount = (offset, 0.0, 0.0) if tag == "FLASER" else (-offset, 0.0, math.pi)
+            log.scans.append(_old_laser(f, tag, mount, old_max))
+        elif tag in NEW_LASERS:
+            log.scans.append(_new_laser(f, tag))
+        elif tag == "ODOM":
+            pose = f.pose("odometry")
+            tv, rv = f.number("tv"), f.number("rv")
+            f.number("accel")
+            log.odometry.append(Odometry(f.stamps(), pose, tv, rv, line_no))
+        elif tag == "PARAM":
+            if len(parts) < 3:
+                f.fail("expected PARAM name value")
+            log.params[parts[1]] = parts[2]
+        elif tag[0].isalpha() and tag.replace("_", "").isalnum():
+            log.skipped[tag] = log.skipped.get(tag, 0) + 1
+        else:
+            raise CarmenError(path, line_no, f"not a CARMEN record: {tag!r}")
     return log
 
 

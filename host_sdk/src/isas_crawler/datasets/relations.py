@@ -12,15 +12,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .carmen import _is_float, _wrap, open_text
+from .carmen import LineError, _is_float, _wrap, data_lines
 
 MATCH_TOLERANCE_S = 0.1  # a relation's time matches a trajectory pose within this
 
 
-class RelationError(ValueError):
-    def __init__(self, path, line_no: int, message: str):
-        super().__init__(f"{path}:{line_no}: {message}")
-        self.line_no = line_no
+class RelationError(LineError):
+    """A line of a relations file that does not parse."""
 
 
 @dataclass(frozen=True)
@@ -52,22 +50,17 @@ class RelationScore:
 
 def read_relations(path) -> list[Relation]:
     out = []
-    with open_text(path) as stream:
-        for line_no, line in enumerate(stream, 1):
-            text = line.split("#", 1)[0].strip()
-            if not text:
-                continue
-            parts = text.split()
-            if len(parts) != 8:
-                raise RelationError(path, line_no, f"expected 8 fields (t1 t2 x y z roll pitch yaw), got {len(parts)}")
-            try:
-                v = [float(p) for p in parts]
-            except ValueError:
-                bad = next(p for p in parts if not _is_float(p))
-                raise RelationError(path, line_no, f"expected numbers, got {bad!r}") from None
-            if not all(math.isfinite(x) for x in v):
-                raise RelationError(path, line_no, "expected finite numbers")
-            out.append(Relation(v[0], v[1], v[2], v[3], v[7]))
+    for line_no, parts in data_lines(path):
+        if len(parts) != 8:
+            raise RelationError(path, line_no, f"expected 8 fields (t1 t2 x y z roll pitch yaw), got {len(parts)}")
+        try:
+            v = [float(p) for p in parts]
+        except ValueError:
+            bad = next(p for p in parts if not _is_float(p))
+            raise RelationError(path, line_no, f"expected numbers, got {bad!r}") from None
+        if not all(math.isfinite(x) for x in v):
+            raise RelationError(path, line_no, "expected finite numbers")
+        out.append(Relation(v[0], v[1], v[2], v[3], v[7]))
     return out
 
 

@@ -23,7 +23,7 @@ import urllib.parse
 from ..checkout import REPO_ROOT
 from . import commands
 from .image import APP_SECTION_BYTES, ImageError, load_hex
-from .ssh import DeployError, NotAYun, NotVerified, Remote, RemoteFailed, render
+from .ssh import DeployError, NotAYun, NotVerified, Remote, RemoteFailed, exit_statuses, render
 
 VERIFY_TIMEOUT_S = 60.0      # a flashed firmware boots, starts its Bridge (seconds) and answers REST
 USB_BAUD = 57600             # Caterina's AVR109 port (any baud works over USB)
@@ -287,7 +287,8 @@ def _common(p):
 def register(sub) -> None:
     p = sub.add_parser("provision", help="configure the Yún's Linux side over SSH (REST settings), then check REST",
                        description="Copy openwrt/'s first-boot defaults to the Yún, run them, set the REST API "
-                                   "open or password-protected, and check REST answers so. See openwrt/README.md.")
+                                   "open or password-protected, and check REST answers so. See openwrt/README.md.",
+                       epilog=exit_statuses())
     p.add_argument("--host", required=True, help="the Yún, e.g. arduino.local")
     _common(p)
     p.add_argument("--rest", choices=("open", "password"), help="REST API without or with the password")
@@ -300,7 +301,8 @@ def register(sub) -> None:
                        description="Build the firmware (pio run -e yun_debian) unless --hex is given, refuse an "
                                    f"image that is not Intel HEX or over {APP_SECTION_BYTES:,} B, flash it over Wi-Fi (the Yún's "
                                    "run-avrdude) or USB (avrdude avr109 after the 1200-baud touch), then check "
-                                   "that the new firmware answers STATUS over REST.")
+                                   "that the new firmware answers STATUS over REST.",
+                       epilog=exit_statuses())
     where = p.add_mutually_exclusive_group()
     where.add_argument("--host", help="flash over Wi-Fi through the Yún's Linux side (SSH)")
     where.add_argument("--port", help="flash over USB, e.g. /dev/ttyACM0")

@@ -16,28 +16,38 @@ from dataclasses import dataclass, field
 
 
 class DeployError(RuntimeError):
-    """Provisioning or flashing failed; `exit_code` is what the CLI exits with."""
-    exit_code = 1
+    """Provisioning or flashing failed; `exit_code` is what the CLI exits with, `meaning` what `--help` says of it
+    (exit_statuses() lists them all)."""
+    exit_code, meaning = 1, "a local step failed (the build, a missing tool, the USB port)"
 
 
 class Unreachable(DeployError):
-    exit_code = 3
+    exit_code, meaning = 3, "the Yún is unreachable"
 
 
 class LoginFailed(DeployError):
-    exit_code = 4
+    """ssh refused the password or the keys."""
+    exit_code, meaning = 4, "login refused"
 
 
 class NotAYun(DeployError):
-    exit_code = 5
+    """The host lacks the Yún's stock tools (uci, run-avrdude, ...)."""
+    exit_code, meaning = 5, "not a Yún"
 
 
 class RemoteFailed(DeployError):
-    exit_code = 6
+    exit_code, meaning = 6, "a step on the Yún failed (provision reverts its settings)"
 
 
 class NotVerified(DeployError):
-    exit_code = 7
+    """The check after the change: REST does not answer as set, or the new firmware does not answer STATUS."""
+    exit_code, meaning = 7, "the result did not check out"
+
+
+def exit_statuses() -> str:
+    """The exit statuses of `crawler provision` and `crawler flash`, for their --help."""
+    errors = [DeployError, *DeployError.__subclasses__()]
+    return "exit status: 0 done; " + "; ".join(f"{e.exit_code} {e.meaning}" for e in errors) + "; 2 bad arguments or an image refused (nothing was copied)"
 
 
 @dataclass
