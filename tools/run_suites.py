@@ -6,6 +6,9 @@
 Every suite runs even if an earlier one failed, so one run shows everything that is wrong. Each suite's own
 output streams through; the summary at the end says how many tests each ran. The exit status is non-zero if
 any suite failed.
+
+The host suite compiles the numba kernels once first (warm_numba), then runs on pytest-xdist, one worker per core
+(at most 4; ISAS_TEST_WORKERS=N sets it, 1 runs it in one process).
 """
 import os
 import re
@@ -89,19 +92,57 @@ def suite_build():
     return rc, 2 * int(rc == 0), int(rc != 0), f"yun_debian build{where} + size budget ({sizes}) + rig build"
 
 
-def pytest_suite(path, what):
+def workers():
+    """pytest-xdist workers for the host suite: $ISAS_TEST_WORKERS, else one per core up to 4 (0 or 1: no xdist)."""
+    wanted = os.environ.get("ISAS_TEST_WORKERS")
+    return int(wanted) if wanted else min(os.cpu_count() or 1, 4)
+
+
+def pytest_suite(path, what, extra=()):
     files = list((ROOT / path).glob("**/test_*.py"))
     if not files:
         return 0, 0, 0, f"{what}: no test files yet"
-    rc, out = run([str(VENV_BIN / "pytest"), "-q", "-p", "no:cacheprovider", path])
+    rc, out = run([str(VENV_BIN / "pytest"), "-q", "-p", "no:cacheprovider", *extra, path])
     passed, failed = pytest_counts(out)
     if rc == 5:  # pytest: no tests collected
         return 1, 0, 1, f"{what}: no tests collected"
     return rc, passed, failed, what
 
 
+def warm_numba():
+    """Compile the numba kernels into their cache (cache=True: __pycache__ beside the sources) before the host suite:
+    a tiny `crawler sim` (acoustics, FastSLAM) and a tiny `crawler dataset run` (the laser's proposal, growing
+    grids), side by side. The suite's workers and the processes its tests start then load the kernels instead of
+    each compiling them again (cold, that was most of the suite's time: 40 s of CPU per path)."""
+    out = ROOT / "build" / "numba-warm-up"
+    out.mkdir(parents=True, exist_ok=True)
+    crawler = str(VENV_BIN / "crawler")
+    commands = [[crawler, "sim", "--particles", "4", "--steps", "2", "--out", str(out / "sim")],
+                [crawler, "dataset", "run", str(ROOT / "tests" / "host" / "data" / "intel-excerpt.clf"),
+                 "--particles", "2", "--out", str(out / "dataset")]]
+    print("$ (numba warm-up) " + " & ".join(" ".join(c[1:3]) for c in commands), flush=True)
+    t0 = time.monotonic()
+    logs = [open(out / f"{i}.log", "w") for i in range(len(commands))]
+    procs = [subprocess.Popen(c, cwd=ROOT, env=ENV, stdout=log, stderr=subprocess.STDOUT)
+             for c, log in zip(commands, logs)]
+    codes = [p.wait() for p in procs]
+    for log in logs:
+        log.close()
+    for c, code, log in zip(commands, codes, logs):
+        if code:  # not a failure of its own: the tests that take this path will fail and say why
+            print(f"numba warm-up: {' '.join(c[1:3])} exited {code} (see {log.name})", flush=True)
+    print(f"numba warm-up: {time.monotonic() - t0:.1f} s", flush=True)
+
+
 def suite_host():
-    return pytest_suite("tests/host", "host SDK, SLAM and GUI tests (pytest)")
+    warm_numba()
+    n = workers()
+    if n < 2:
+        return pytest_suite("tests/host", "host SDK, SLAM and GUI tests (pytest)")
+    # --dist worksteal: an idle worker takes tests queued for the other (test_demo's long runs would otherwise
+    # end the suite on one worker); a module fixture is then made at most once per worker
+    return pytest_suite("tests/host", f"host SDK, SLAM and GUI tests (pytest, {n} workers)",
+                        ["-n", str(n), "--dist", "worksteal"])
 
 
 def suite_fuzz():

@@ -25,15 +25,9 @@ def project_version():
 
 
 @pytest.fixture(scope="module")
-def yun():
-    twin = make_twin(ssh_port=0, usb=True)
-    yield twin
-    close_twin(twin)
-
-
-@pytest.fixture(scope="module")
-def variant_hex(tmp_path_factory):
-    """A second build of the firmware whose FW_VERSION differs (config.h edited in a copy of the project)."""
+def variant_build(tmp_path_factory):
+    """A second build of the firmware whose FW_VERSION differs (config.h edited in a copy of the project), started
+    in the background as the module begins: it compiles while the first tests talk to the twin."""
     work = tmp_path_factory.mktemp("variant")
     shutil.copytree(ROOT / "firmware", work / "firmware")
     shutil.copy(ROOT / "platformio.ini", work)
@@ -44,9 +38,30 @@ def variant_hex(tmp_path_factory):
     assert text.count(f'#define FW_VERSION "{project_version()}"') == 1
     config.write_text(text.replace(f'#define FW_VERSION "{project_version()}"', f'#define FW_VERSION "{VARIANT}"'))
     env = dict(os.environ, PLATFORMIO_CORE_DIR=str(ROOT / ".platformio"))
-    done = subprocess.run([str(ROOT / ".venv" / "bin" / "pio"), "run", "-e", "yun_debian", "-d", str(work)],
-                          env=env, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stdout[-2000:]
+    log = open(work / "build.log", "w+")
+    proc = subprocess.Popen([str(ROOT / ".venv" / "bin" / "pio"), "run", "-e", "yun_debian", "-d", str(work)],
+                            env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+    yield work, proc, log
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    log.close()
+
+
+@pytest.fixture(scope="module")
+def yun(variant_build):
+    twin = make_twin(ssh_port=0, usb=True)
+    yield twin
+    close_twin(twin)
+
+
+@pytest.fixture(scope="module")
+def variant_hex(variant_build):
+    """The second build's image, once its build is done."""
+    work, proc, log = variant_build
+    proc.wait(timeout=600)
+    log.seek(0)
+    assert proc.returncode == 0, log.read()[-2000:]
     return work / ".pio" / "build" / "yun_debian" / "firmware.hex"
 
 
