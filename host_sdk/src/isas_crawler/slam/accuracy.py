@@ -5,7 +5,9 @@
     python -m isas_crawler.slam.accuracy --prior-maps [--seeds 10]   (localisation against mapping, 1,000 particles,
                                                                        and whether the filter's belief is honest)
     python -m isas_crawler.slam.accuracy --worlds [--seeds 10] [--scenes table,slanted,gap] [--physics-off E,..]
-                                         (the ideal world against the physical one, side by side)
+                                         [--world-kinds "ideal;ideal, gyro;physical;physical, gyro"]
+                                         (the ideal world against the physical one, side by side, each without and
+                                         with the gyro; "physical, gait calibrated" on request)
 
 The tables of sessions 1-4 (run, --prior-maps) are the ideal world (physics.Physics.ideal()): the report's
 experiment; --worlds puts the physical world beside it. The issue's figures are medians over seeds 0-9. A median of ten maxima moves by about a centimetre between two
