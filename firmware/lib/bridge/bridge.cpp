@@ -74,7 +74,8 @@ static void put(uint8_t b) {
   hal_uart_put(b);
 }
 
-static void send(uint8_t idx, const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb) {
+// NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
+static __attribute__((noinline)) void send(uint8_t idx, const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb) {
   uint16_t n = (uint16_t)(na + nb);
   tx_crc = 0xFFFF;
   put(0xFF);

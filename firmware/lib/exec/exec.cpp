@@ -26,7 +26,8 @@ void exec_init(bool serial1_is_console) {
   move_ended = false;
 }
 
-uint8_t exec_stored_console(void) {
+// NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
+__attribute__((noinline)) uint8_t exec_stored_console(void) {
   uint8_t v = hal_eeprom_read(EEPROM_CONSOLE_ADDR);
   return (v & 0xF0) == EEPROM_CONSOLE_MAGIC ? (uint8_t)(v & 1) : 0;
 }

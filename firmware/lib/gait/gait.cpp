@@ -56,7 +56,8 @@ static void __attribute__((noinline)) finish(uint32_t now_ms, bool stopped) {
   result_.ms = now_ms - start_ms;
 }
 
-bool gait_poll(uint32_t now_ms) {
+// NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
+__attribute__((noinline)) bool gait_poll(uint32_t now_ms) {
   if (!running) return false;
   // A step whose servos are already there takes no time: several may pass in one call.
   for (uint8_t guard = 0; guard <= GAIT_STEPS && servo_reached(); guard++) {

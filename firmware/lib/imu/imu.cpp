@@ -35,7 +35,8 @@ static uint8_t to_error(uint8_t twi) {
 // Scaling by a multiply with a 0.16 fixed-point factor (no division on the AVR); the arithmetic shift of a
 // negative product floors, and the added half rounds to nearest. NOTE: one shift for all (the accelerometer's
 // 125 / 2^11 is 4000 / 2^16 exactly), so the result is the product's high word.
-static int16_t scale(int16_t raw, uint16_t mul) { return (int16_t)(((int32_t)raw * mul + 32768L) >> 16); }
+// NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
+static __attribute__((noinline)) int16_t scale(int16_t raw, uint16_t mul) { return (int16_t)(((int32_t)raw * mul + 32768L) >> 16); }
 
 int16_t imu_accel_mg(int16_t raw) { return scale(raw, 4000); }                 // 1000/16384 exactly
 int16_t imu_gyro_cdps(int16_t raw) { return scale(raw, 50027); }              // 100/131

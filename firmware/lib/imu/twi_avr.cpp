@@ -35,13 +35,15 @@ static uint8_t step(uint8_t twcr, uint8_t want) {
   return s == TW_MT_DATA_NACK ? TWI_NACK_DATA : TWI_BUS_ERROR;
 }
 
-static uint8_t send(uint8_t byte, uint8_t want) {
+// NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
+static __attribute__((noinline)) uint8_t send(uint8_t byte, uint8_t want) {
   TWDR = byte;
   return step(GO, want);
 }
 
 // The STOP after a transfer (also after a refused step; a timeout has reset the unit already).
-static uint8_t end(uint8_t result) {
+// NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
+static __attribute__((noinline)) uint8_t end(uint8_t result) {
   if (result == TWI_TIMEOUT) return result;
   TWCR = GO | _BV(TWSTO);
   uint16_t start = hal_ticks();

@@ -54,7 +54,8 @@ static uint8_t lookup(const char *word, uint8_t n) {
 
 // [+|-] digit{1,} in s[0..n), nothing else; leading zeros are allowed and magnitudes over 32767 saturate
 // (always out of range), so a number of any length is a number.
-static bool parse_int(const char *s, uint8_t n, int16_t *out) {
+// NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
+static __attribute__((noinline)) bool parse_int(const char *s, uint8_t n, int16_t *out) {
   bool neg = n && *s == '-';
   if (n && (*s == '+' || *s == '-')) {
     s++;
