@@ -7,7 +7,7 @@ Every suite runs even if an earlier one failed, so one run shows everything that
 output streams through; the summary at the end says how many tests each ran. The exit status is non-zero if
 any suite failed.
 
-The host suite compiles the numba kernels once first (warm_numba), then runs on pytest-xdist, one worker per core
+The host suite's numba kernels are compiled once, beside the first suites (NumbaWarmUp); it then runs on pytest-xdist, one worker per core
 (at most 4; ISAS_TEST_WORKERS=N sets it, 1 runs it in one process).
 """
 import os
@@ -109,33 +109,42 @@ def pytest_suite(path, what, extra=()):
     return rc, passed, failed, what
 
 
-def warm_numba():
-    """Compile the numba kernels into their cache (cache=True: __pycache__ beside the sources) before the host suite:
+class NumbaWarmUp:
+    """Compile the numba kernels into their cache (cache=True: __pycache__ beside the sources) for the host suite:
     a tiny `crawler sim` (acoustics, FastSLAM) and a tiny `crawler dataset run` (the laser's proposal, growing
     grids), side by side. The suite's workers and the processes its tests start then load the kernels instead of
-    each compiling them again (cold, that was most of the suite's time: 40 s of CPU per path)."""
-    out = ROOT / "build" / "numba-warm-up"
-    out.mkdir(parents=True, exist_ok=True)
-    crawler = str(VENV_BIN / "crawler")
-    commands = [[crawler, "sim", "--particles", "4", "--steps", "2", "--out", str(out / "sim")],
-                [crawler, "dataset", "run", str(ROOT / "tests" / "host" / "data" / "intel-excerpt.clf"),
-                 "--particles", "2", "--out", str(out / "dataset")]]
-    print("$ (numba warm-up) " + " & ".join(" ".join(c[1:3]) for c in commands), flush=True)
-    t0 = time.monotonic()
-    logs = [open(out / f"{i}.log", "w") for i in range(len(commands))]
-    procs = [subprocess.Popen(c, cwd=ROOT, env=ENV, stdout=log, stderr=subprocess.STDOUT)
-             for c, log in zip(commands, logs)]
-    codes = [p.wait() for p in procs]
-    for log in logs:
-        log.close()
-    for c, code, log in zip(commands, codes, logs):
-        if code:  # not a failure of its own: the tests that take this path will fail and say why
-            print(f"numba warm-up: {' '.join(c[1:3])} exited {code} (see {log.name})", flush=True)
-    print(f"numba warm-up: {time.monotonic() - t0:.1f} s", flush=True)
+    each compiling them again (cold, that was most of the suite's time: about 40 s of CPU per path).
+
+    main() starts it before the first suite: the native and build suites leave a core idle for much of their time
+    (compile steps that wait for one another, the test programs' runs, the LTO link), and the warm-up fills it."""
+
+    def __init__(self):
+        self.out = ROOT / "build" / "numba-warm-up"
+        self.out.mkdir(parents=True, exist_ok=True)
+        crawler = str(VENV_BIN / "crawler")
+        self.commands = [[crawler, "sim", "--particles", "4", "--steps", "2", "--out", str(self.out / "sim")],
+                         [crawler, "dataset", "run", str(ROOT / "tests" / "host" / "data" / "intel-excerpt.clf"),
+                          "--particles", "2", "--out", str(self.out / "dataset")]]
+        self.t0 = time.monotonic()
+        self.logs = [open(self.out / f"{i}.log", "w") for i in range(len(self.commands))]
+        self.procs = [subprocess.Popen(c, cwd=ROOT, env=ENV, stdout=log, stderr=subprocess.STDOUT)
+                      for c, log in zip(self.commands, self.logs)]
+
+    def wait(self):
+        print("$ (numba warm-up) " + " & ".join(" ".join(c[1:3]) for c in self.commands), flush=True)
+        for c, proc, log in zip(self.commands, self.procs, self.logs):
+            code = proc.wait()
+            log.close()
+            if code:  # not a failure of its own: the tests that take this path fail and say why
+                print(f"numba warm-up: {' '.join(c[1:3])} exited {code} (see {log.name})", flush=True)
+        print(f"numba warm-up: done {time.monotonic() - self.t0:.1f} s after it started", flush=True)
+
+
+WARM_UP = []    # the NumbaWarmUp main() started, if it runs the host suite
 
 
 def suite_host():
-    warm_numba()
+    (WARM_UP or [NumbaWarmUp()])[0].wait()
     n = workers()
     if n < 2:
         return pytest_suite("tests/host", "host SDK, SLAM and GUI tests (pytest)")
@@ -176,6 +185,8 @@ SUITES = {"native": suite_native, "build": suite_build, "host": suite_host, "fuz
 
 def main(argv):
     names = argv or list(SUITES)
+    if "host" in names:
+        WARM_UP.append(NumbaWarmUp())
     results = []
     for name in names:
         print(f"\n===== suite {name} =====", flush=True)
