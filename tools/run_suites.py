@@ -164,7 +164,7 @@ def suite_fuzz():
     broken = len(re.findall(r"^fuzz: \S+ FAILED", out, re.M)) + int(rc_lib != 0 and "FAILED" not in out)
     runs = sum(int(n) for n in re.findall(r"^fuzz: \S+ ok: (\d+) runs", out, re.M))
     return (rc_diff or rc_lib, passed + fuzzed, failed + broken,
-            f"firmware vs SDK parser, differential (pytest) + libFuzzer parser/Bridge decoder, {runs} runs, ASan+UBSan")
+            f"differential (pytest): firmware vs SDK parser, native fake Bridge vs twin/bridge.py; libFuzzer parser/Bridge decoder, {runs} runs, ASan+UBSan")
 
 
 def suite_rig():
