@@ -79,8 +79,8 @@ def payload(rng: random.Random) -> bytes:
     cid = rng.randrange(4)
     if kind == 0:
         return b"XX100"
-    if kind == 1:
-        return b"XXXXX" if rng.random() < 0.3 else b"X" + bytes(rng.randrange(256) for _ in range(rng.randrange(6)))
+    if kind == 1:  # a quit ("XXXXX") or a short packet that starts like one (bridge.py's 5-byte quit test)
+        return b"XXXXX" if rng.random() < 0.3 else b"X" + rng.randbytes(rng.randrange(6))
     if kind == 2:
         return b"XX" + bytes(rng.choice(b"0123456789X") for _ in range(3))
     if kind == 3:
@@ -88,7 +88,7 @@ def payload(rng: random.Random) -> bytes:
     if kind == 4:
         return b"K" + bytes((cid, rng.randrange(1, 65)))[:rng.randrange(3)]
     if kind == 5:
-        return b"l" + bytes((cid,)) + os.urandom(rng.randrange(8))
+        return b"l" + bytes((cid,)) + rng.randbytes(rng.randrange(8))
     if kind == 6:
         return b"L" + bytes((cid,))[:rng.randrange(2)]
     if kind == 7:

@@ -1,6 +1,9 @@
 """Helpers of the HIL tests: starting and stopping twins, REST calls with the twin's credentials, rig counters."""
 
+import contextlib
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -37,6 +40,26 @@ def close_twin(twin):
         STACK["stack_free_min_bytes"] = free if low is None else min(low, free)
         STACK["twins"] += 1
     twin.stop()
+
+
+@contextlib.contextmanager
+def twin_process(*options):
+    """`crawler twin --speed SPEED [--firmware $ISAS_HIL_FIRMWARE] OPTIONS` as a process with text pipes; killed
+    and its pipes closed on the way out, whatever the test did with it."""
+    script = Path(sys.executable).with_name("crawler")        # the SDK's console script calls twin.cli.register
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "isas_crawler.twin.cli"]
+    cmd += ["twin", "--speed", str(SPEED)]
+    if os.environ.get("ISAS_HIL_FIRMWARE"):
+        cmd += ["--firmware", os.environ["ISAS_HIL_FIRMWARE"]]
+    proc = subprocess.Popen(cmd + list(options), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        proc.stdout.close()
+        proc.stderr.close()
 
 
 def get(twin, command, auth=AUTH, timeout=30):

@@ -5,12 +5,14 @@ refused with the old firmware still answering, /data and /mailbox (issue 15)."""
 import os
 import re
 import shutil
+import signal
 import subprocess
+from pathlib import Path
 
 import pytest
 import requests
 
-from hil_helpers import ROOT, close_twin, make_twin
+from hil_helpers import ROOT, close_twin, make_twin, twin_process
 from isas_crawler.cli import main
 from isas_crawler.deploy.image import APP_SECTION_BYTES, load_hex, to_hex
 from isas_crawler.deploy.ssh import Remote
@@ -196,14 +198,7 @@ def test_data_put_then_get_and_the_mailbox(yun):
 
 
 def test_crawler_twin_with_ssh_and_usb_prints_both_and_stops_clean(tmp_path):
-    import signal
-    import sys
-    from hil_helpers import SPEED
-    from pathlib import Path
-    script = Path(sys.executable).with_name("crawler")
-    cmd = [str(script), "twin", "--speed", str(SPEED), "--ssh-port", "0", "--usb"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with twin_process("--ssh-port", "0", "--usb") as proc:
         lines = [proc.stdout.readline() for _ in range(3)]
         assert lines[0].startswith("REST http://127.0.0.1:"), (lines, proc.stderr.read() if not lines[0] else "")
         ssh, usb = lines[1].split(), lines[2].split()
@@ -217,9 +212,3 @@ def test_crawler_twin_with_ssh_and_usb_prints_both_and_stops_clean(tmp_path):
         proc.send_signal(signal.SIGINT)
         assert proc.wait(20) == 0
         assert subprocess.run(["pgrep", "-f", twin_dir], capture_output=True).returncode == 1, "sshd left behind"
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(5)
-        proc.stdout.close()
-        proc.stderr.close()

@@ -3,13 +3,11 @@
 import os
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import requests
 
-from hil_helpers import AUTH, SPEED, status
+from hil_helpers import AUTH, status, twin_process
 from isas_crawler.twin.rig import RigError
 
 
@@ -30,13 +28,7 @@ def test_stop_leaves_no_process_or_thread(fresh_twin):
 
 
 def test_crawler_twin_cli_prints_the_url_serves_and_stops_on_ctrl_c():
-    script = Path(sys.executable).with_name("crawler")        # the SDK's console script calls twin.cli.register
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "isas_crawler.twin.cli"]
-    cmd += ["twin", "--speed", str(SPEED)]
-    if os.environ.get("ISAS_HIL_FIRMWARE"):
-        cmd += ["--firmware", os.environ["ISAS_HIL_FIRMWARE"]]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with twin_process() as proc:
         first = proc.stdout.readline()
         if not first:
             proc.wait(10)
@@ -47,12 +39,6 @@ def test_crawler_twin_cli_prints_the_url_serves_and_stops_on_ctrl_c():
         assert r.status_code == 200 and "up_ms" in r.json()
         proc.send_signal(signal.SIGINT)
         assert proc.wait(15) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(5)
-        proc.stdout.close()
-        proc.stderr.close()
 
 
 def test_a_reset_after_a_minute_of_uptime_is_back_within_a_second(clean):

@@ -6,7 +6,8 @@ import threading
 
 
 class ServiceThread:
-    """Mixin: call `__init__(name)` first; `_run()` must return soon after `self._stop` is set."""
+    """Base of a service: call `__init__(name)` first; the service defines `_run()`, which must return soon after
+    `self._stop` is set."""
 
     def __init__(self, name):
         self._name = name
@@ -21,6 +22,3 @@ class ServiceThread:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
-
-    def _run(self):
-        raise NotImplementedError
