@@ -1,6 +1,8 @@
 """The twin's physical world (issue 13): each ping's echo comes from the same HC-SR04 acoustics as SimCrawler's,
 through the rig's per-ping echo queue and the real firmware; its walk has the walking errors."""
 
+import time
+
 import numpy as np
 
 from isas_crawler import sim
@@ -44,3 +46,63 @@ def test_the_physical_twin_walks_with_the_surfaces_bias(fresh_twin):
     dist = float(np.hypot(step[0], step[1]))
     assert abs(dist / 0.03 - bias.scale) < 0.2
     assert step[2] * bias.yaw_per_m > 0  # it drifts the way the surface's bias says
+
+
+def test_the_physical_twins_gyro_at_rest_is_the_parts_offset_and_white_noise(fresh_twin):
+    """The rig's MPU-6050 adds the run's zero-rate offset and white noise per sample (physics.Gyro, the same draws
+    of offset and scale as SimCrawler's for the seed): reads at rest through the firmware scatter by the part's
+    0.08 °/s around the offset, not by the ideal world's random walk (≈ 1 °/s a read)."""
+    from isas_crawler.physics import GyroErrors
+    twin = fresh_twin(seed=5, physics=Physics())
+    simulated = sim.SimCrawler(sim.load_scene(sim.default_scene_path()), seed=5)
+    assert twin.world.gyro.scale == simulated.gyro.scale
+    walked = 4 * GyroErrors().offset_walk * np.sqrt(twin.rig.time_us() * 1e-6)  # the twin's offset wanders on
+    assert abs(twin.world.gyro.offset - simulated.gyro.offset) < walked
+    assert twin.world.gyro_noise == 0.0  # no random walk: the part's own noise only
+    crawler = Crawler.connect(twin.url, password="arduino", timeout=20)
+    try:
+        reads = np.array([crawler.imu().gyro[2] for _ in range(60)])
+    finally:
+        crawler.close()
+    errors = twin.rig.gyro_errors()
+    # the noise figure is the part's at the DLPF setting the firmware leaves (it writes no CONFIG, SMPLRT_DIV)
+    assert (errors["dlpf_cfg"], errors["smplrt_div"], errors["sample_us"]) == ("0", "0", "125")
+    sigma = GyroErrors().sample_sigma
+    assert abs(reads.mean() - simulated.gyro.offset) < 4 * sigma / np.sqrt(len(reads)) + walked + np.radians(0.01)
+    assert 0.6 * sigma < reads.std() < 1.5 * sigma, np.degrees(reads.std())
+
+
+def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_twin):
+    """Same seed, same gyro: the firmware's sum of the rig's z rate over a MOVE and its settling (the twin) is
+    what SimCrawler's gyro (physics.Gyro.measure) makes of the same true turn and duration: the turn through the
+    scale error plus the offset over the gait, within the 10 ms sampling of the segments, the offset's wander
+    and the part's noise; and GyroZero's rest reads take the offset off to the scaled true turn."""
+    from isas_crawler import kinematics, limits
+    from isas_crawler.motion_model import GYRO_REST_READS, GyroZero
+    from isas_crawler.physics import GyroErrors
+    twin = fresh_twin(seed=8, physics=Physics())
+    simulated = sim.SimCrawler(sim.load_scene(sim.default_scene_path()), seed=8)
+    gyro = simulated.gyro
+    assert abs(gyro.offset) > np.radians(0.3)  # this seed's part is well off zero: the sum must show it
+    crawler = Crawler.connect(twin.url, password="arduino", timeout=30)
+    rows = []
+    try:
+        zero = GyroZero()
+        for name in ("turn_left", "forward", "turn_right"):
+            for _ in range(GYRO_REST_READS):
+                zero.rest(crawler.imu())
+            before = twin.world.true_pose[2]
+            result = crawler.walk(name)
+            true_turn = float(kinematics.wrap(twin.world.wait_idle()[2] - before))
+            time.sleep(2 * limits.IMU_YAW_SETTLE_MS / 1000 / max(twin.speed, 0.5))
+            summed = crawler.imu().turn
+            span = result.duration + limits.IMU_YAW_SETTLE_MS / 1000
+            expected = true_turn * (1 + gyro.scale) + gyro.offset * span  # SimCrawler's sum, without the wander
+            corrected = zero.correct(summed, result.duration)
+            rows.append((name, np.degrees([true_turn, summed, expected, corrected])))
+            assert abs(summed - expected) < np.radians(0.15) + 0.02 * abs(true_turn), rows
+            # what GyroZero's mean of zero.n reads leaves of the offset, at 4 sigma, over the summed span
+            left = 4 * GyroErrors().sample_sigma / np.sqrt(zero.n) * span
+            assert abs(corrected - true_turn * (1 + gyro.scale)) < np.radians(0.15) + 0.02 * abs(true_turn) + left, rows
+    finally:
+        crawler.close()

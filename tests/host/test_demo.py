@@ -62,7 +62,7 @@ def test_demo_short_run_through_the_twin(tmp_path):
 
 def test_demo_with_the_gyro_reads_the_firmware_sum_of_the_twin_turns(tmp_path):
     """--gyro: after each MOVE's scan the controller reads IMU; its yaw is the firmware's sum of the twin's gyro,
-    which is the true turn plus the gyro's noise (world.GYRO_NOISE, about 0.3 deg over a gait)."""
+    which is the true turn through the part's errors (physics.Gyro: the offset over the gait, scale, noise)."""
     need_twin_parts()
     route = tmp_path / "turns.route.json"
     route.write_text(json.dumps({"name": "turns", "motions": ["turn_left", "forward", "turn_right"]}))

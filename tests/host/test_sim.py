@@ -261,7 +261,8 @@ def test_the_physical_gyro_reads_every_movement_off_by_the_runs_offset_and_scale
     assert Gyro(None, 10).measure(0.3, 4.0) == 0.3 and Gyro(None, 10).offset == 0.0  # the ideal gyro
     still = Gyro(GyroErrors(offset_walk=0.0), 10)
     assert still.measure(0.3, 4.0) == pytest.approx(0.3 * (1 + still.scale) + 4.0 * still.offset, abs=1e-15)
-    c = sim.SimCrawler(s, seed=10, gyro_sigma=0.0)  # the physical world, its noise off to see the offset alone
+    quiet = Physics(gyro=GyroErrors(noise_density=0.0))  # the physical world, the part's noise off: the offset alone
+    c = sim.SimCrawler(s, seed=10, physics=quiet)
     ideal = sim.SimCrawler(s, seed=10, gyro_sigma=0.0, physics=Physics().without("gyro"))
     assert "gyro" in ideal.physics.describe() and "gyro" not in c.physics.describe()
     for name in ("turn_left", "forward", "turn_left"):
@@ -276,6 +277,33 @@ def test_the_physical_gyro_reads_every_movement_off_by_the_runs_offset_and_scale
         assert abs(c.gyro.offset - offset) < math.radians(0.05)  # it wanders, slowly
         assert ideal.measured_turn == pytest.approx(true_turn, abs=1e-12)
     assert np.array_equal(c.true_path, ideal.true_path)  # the gyro's errors leave the walk alone
+
+
+def test_the_physical_gyro_has_the_parts_white_noise_per_sample():
+    """MPU-6050 at DLPF_CFG 0: 0.005 °/s/√Hz over 256 Hz is 0.08 °/s a sample; a read at rest shows it around the
+    offset, and a movement's sum of samples 10 ms apart has sample_sigma · √(0.01 s · duration) of it."""
+    from isas_crawler.limits import IMU_YAW_PERIOD_MS, IMU_YAW_SETTLE_MS
+    from isas_crawler.physics import Gyro, GyroErrors, Physics
+    assert math.degrees(GyroErrors().sample_sigma) == pytest.approx(0.08, rel=1e-9)
+    assert Gyro(None, 1).sample_sigma == 0.0
+    s = sim.load_scene(sim.default_scene_path())
+    still = Physics(gyro=GyroErrors(offset_walk=0.0))
+    c = sim.SimCrawler(s, seed=4, physics=still)
+    reads = np.array([c.imu().gyro[2] for _ in range(400)])  # rad/s, from the reply's whole 0.01 °/s
+    assert reads.mean() == pytest.approx(c.gyro.offset, abs=4 * GyroErrors().sample_sigma / 20 + 1e-4)
+    assert reads.std() == pytest.approx(GyroErrors().sample_sigma, rel=0.15)
+    quiet = sim.SimCrawler(s, seed=4, physics=Physics(gyro=GyroErrors(offset_walk=0.0, noise_density=0.0)))
+    errors, sigmas = [], []
+    for k in range(300):
+        name = ("turn_left", "turn_right")[k % 2]
+        result = c.walk(name)
+        quiet.walk(name)
+        errors.append(c.measured_turn - quiet.measured_turn)  # the same walk: the noise alone
+        period = IMU_YAW_PERIOD_MS / 1000
+        sigmas.append(c.gyro.sample_sigma * math.sqrt(period * (result.duration + IMU_YAW_SETTLE_MS / 1000)))
+    assert np.array_equal(c.true_path, quiet.true_path)
+    assert np.std(errors) == pytest.approx(np.mean(sigmas), rel=0.15)
+    assert np.mean(sigmas) < math.radians(0.02)  # far below the filter's assumed 0.3° a movement
 
 
 def test_sim_imu_reply_carries_the_measured_turn_and_older_replies_have_none():

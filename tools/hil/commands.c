@@ -357,6 +357,23 @@ static run_t c_gyro(int argc, char **argv, out_t *o)
 	return RUN_ON;
 }
 
+static run_t c_gyro_errors(int argc, char **argv, out_t *o)
+{
+	long long zro, sigma;
+	uint64_t seed = 0;
+	if (argc < 3)
+		return syntax(o);
+	if (p_long(argv[1], -32768000LL, 32767000LL, &zro))
+		return range(o, "gyro_errors zro -32768000..32767000 mLSB");
+	if (p_long(argv[2], 0, 32767000LL, &sigma))
+		return range(o, "gyro_errors sigma 0..32767000 mLSB");
+	if (argc == 4 && p_u64(argv[3], &seed))
+		return range(o, "gyro_errors seed 0..2^64-1");
+	mpu_gyro_errors(zro, sigma, seed, argc == 4);
+	mpu_gyro_errors_report(o->buf, o->n);
+	return RUN_ON;
+}
+
 /* ---- faults ---- */
 static const struct {
 	const char *name;
@@ -564,6 +581,7 @@ static const command_t commands[] = {
 	{"mux", 0, 0, NULL, "mux", sonar_mux_report},
 	{"imu", 0, 7, c_imu, "imu [AX AY AZ GX GY GZ TEMP]", mpu_report},
 	{"gyro", 0, 2, c_gyro, "gyro [GZ US | clear]", mpu_gyro_report},
+	{"gyro_errors", 0, 3, c_gyro_errors, "gyro_errors [ZRO_MLSB SIGMA_MLSB [SEED]]", mpu_gyro_errors_report},
 	{"fault", 0, 2, c_fault, "fault [NAME on|off]", fault_report},
 	{"servo", 0, 3, c_servo, "servo [trace [since T]]", servo_report},
 	{"stack", 0, 0, NULL, "stack", stack_report},

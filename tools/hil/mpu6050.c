@@ -4,10 +4,14 @@
  * The gyro's z rate can also carry (rate, duration) segments that play from the moment they are pushed, in
  * simulated time, and add up where they overlap (mpu_gyro_push): the twin's world knows a body rotation only after
  * the servo frames that made it, so it hands each rotation over as a segment whose rate times duration is that
- * rotation, and the firmware's sum of the rate sees all of it, late by the push only. */
+ * rotation, and the firmware's sum of the rate sees all of it, late by the push only.
+ * The part's own errors on the z rate (mpu_gyro_errors): a zero-rate offset and white rate noise drawn per sample
+ * of the part's 8 kHz gyro output (DLPF_CFG 0, the reset value), from a counter-based generator of the sample's
+ * index and a seed, so a read sees the noise of the sample it latches, the same however often it is read. */
 #include "rig.h"
 #include <avr_twi.h>
 #include <sim_cycle_timers.h>
+#include <math.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -15,7 +19,10 @@
 #define REG_DATA 0x3B
 #define REG_DATA_END 0x48
 #define GZ 12                     /* GYRO_ZOUT_H - REG_DATA: the z rate's offset in the data registers */
+#define REG_SMPLRT_DIV 0x19
+#define REG_CONFIG 0x1A               /* DLPF_CFG in bits 2..0 */
 #define REG_PWR_MGMT_1 0x6B
+#define GYRO_SAMPLE_US 125            /* the gyro output rate with DLPF_CFG 0: 8 kHz */
 #define REG_WHO_AM_I 0x75
 #define PWR_SLEEP 0x40
 #define PWR_RESET 0x80
@@ -50,14 +57,42 @@ static unsigned gq_len;
 static uint32_t gq_pushed;
 static int64_t gq_pushed_lsb_us;   /* sum of rate x duration over the segments pushed (LSB us) */
 static uint8_t gz_latch[2];
+static int64_t zro_mlsb;           /* the z rate's zero-rate offset, 1/1000 LSB */
+static int64_t noise_mlsb;         /* the white noise's sigma per sample, 1/1000 LSB */
+static uint64_t noise_seed;
 static uint8_t last_read = 0xFF;
 
-/* The z rate at simulated time now: the value set with `imu` plus the rates of the segments playing, which
- * overlap when one is pushed before the last has ended (a poll's rotation does not wait for the one before),
- * clipped to the part's range. */
+static uint64_t mix64(uint64_t z)
+{
+	z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+	z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+	return z ^ (z >> 31);
+}
+
+/* N(0, 1) of sample k: Box-Muller on two splitmix64 outputs of (seed, k); u1 in (0, 1] so log() is finite */
+static double sample_gauss(uint64_t k)
+{
+	uint64_t base = mix64(noise_seed + 0x9E3779B97F4A7C15ull) ^ (k * 0xD1B54A32D192ED03ull);
+	double u1 = ((mix64(base) >> 11) + 1.0) / 9007199254740993.0;
+	double u2 = (mix64(base ^ 0xA0761D6478BD642Full) >> 11) / 9007199254740992.0;
+	return sqrt(-2.0 * log(u1)) * cos(2.0 * M_PI * u2);
+}
+
+/* The part's own error in the sample at simulated time now (whole LSB): its zero-rate offset plus its noise */
+static int32_t part_error_lsb(uint64_t now)
+{
+	double e = (double)zro_mlsb;
+	if (noise_mlsb)
+		e += (double)noise_mlsb * sample_gauss(now / GYRO_SAMPLE_US);
+	return (int32_t)llround(e / 1000.0);
+}
+
+/* The z rate at simulated time now: the value set with `imu`, plus the part's own error (mpu_gyro_errors), plus
+ * the rates of the segments playing, which overlap when one is pushed before the last has ended (a poll's
+ * rotation does not wait for the one before), clipped to the part's range. */
 static int16_t gyro_z_at(uint64_t now)
 {
-	int32_t z = be16(live + GZ);
+	int32_t z = be16(live + GZ) + part_error_lsb(now);
 	unsigned n = 0;
 	for (unsigned i = 0; i < gq_len; i++) {
 		if (gq[i].end_us <= now)
@@ -86,6 +121,21 @@ int mpu_gyro_push(int16_t gz, uint32_t duration_us)
 void mpu_gyro_clear(void)
 {
 	gq_len = 0;
+}
+
+void mpu_gyro_errors(int64_t zro, int64_t sigma, uint64_t seed, int reseed)
+{
+	zro_mlsb = zro;
+	noise_mlsb = sigma;
+	if (reseed)
+		noise_seed = seed;
+}
+
+void mpu_gyro_errors_report(char *buf, size_t n)
+{
+	snprintf(buf, n, "ok gyro_errors zro_mlsb=%lld sigma_mlsb=%lld seed=%llu sample_us=%d dlpf_cfg=%u smplrt_div=%u",
+			(long long)zro_mlsb, (long long)noise_mlsb, (unsigned long long)noise_seed, GYRO_SAMPLE_US,
+			reg[REG_CONFIG] & 7u, reg[REG_SMPLRT_DIV]);
 }
 
 void mpu_gyro_report(char *buf, size_t n)

@@ -100,6 +100,9 @@ void mpu_report(char *buf, size_t n);
 int mpu_gyro_push(int16_t gz, uint32_t duration_us);   /* 0 ok, -1 queue full */
 void mpu_gyro_clear(void);
 void mpu_gyro_report(char *buf, size_t n);
+/* the part's own z-rate errors: zero-rate offset and white noise sigma per sample (1/1000 LSB), the noise's seed */
+void mpu_gyro_errors(int64_t zro_mlsb, int64_t sigma_mlsb, uint64_t seed, int reseed);
+void mpu_gyro_errors_report(char *buf, size_t n);
 void mpu_after_run(void);             /* applies the stuck fault outside the TWI callback */
 extern int g_fault_imu_absent, g_fault_imu_stuck;
 extern int g_mpu_stuck_pending;      /* set by the part, cleared by mpu_after_run() */

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import acoustics
+from .limits import IMU_YAW_PERIOD_MS
 from .acoustics import AcousticScene, SonarPhysics
 from . import walking
 from .walking import GaitBias, Walker, WalkingErrors, surface_seed
@@ -24,31 +25,53 @@ EFFECTS = acoustics.EFFECTS + walking.EFFECTS + GYRO_EFFECTS
 SONAR_STREAM = 0x50A2  # the sonar's random stream [seed, SONAR_STREAM], apart from the walk's draws
 WALK_STREAM = 0x3A1C
 GYRO_BIAS_STREAM = 0x6B10  # the gyro's per-run offset, its wander and the scale error
+GYRO_NOISE_STREAM = 0x6B11  # the seed of the twin's per-sample gyro noise (the rig draws it)
 
 
 @dataclass(frozen=True)
 class GyroErrors:
     """The MPU-6050's z gyro as a run meets it (InvenSense PS-MPU-6000A rev 3.4, ±250 °/s: zero-rate output
-    tolerance ±20 °/s, its variation over temperature ±20 °/s from -40 to 85 °C, sensitivity tolerance ±3 %): the
-    zero-rate offset (ZRO) of the part, which the firmware does not remove, so the SDK must measure it at rest
-    (motion_model.GyroZero); it wanders as the servos warm the board; and a scale error. All stay for the run, so
-    every movement's summed turn is off the same way. The filter's motion model (motion_model.GYRO_TURN_SIGMA,
-    0.3°) takes what is left as an independent error per movement; the world does not. The switch "gyro" turns
-    them off (the reading is the true rate or turn plus independent noise, the ideal world's gyro)."""
+    tolerance ±20 °/s, its variation over temperature ±20 °/s from -40 to 85 °C, sensitivity tolerance ±3 %, rate
+    noise spectral density 0.005 °/s/√Hz, total RMS noise 0.05 °/s at DLPF_CFG 2, 100 Hz): the zero-rate offset
+    (ZRO) of the part, which the firmware does not remove, so the SDK must measure it at rest
+    (motion_model.GyroZero); it wanders as the servos warm the board; a scale error; and white rate noise in every
+    sample. The firmware writes no CONFIG register, so the digital low-pass filter stays at its reset value
+    DLPF_CFG 0 (register map rev 4.2: gyro bandwidth 256 Hz, output rate 8 kHz): one sample's noise is
+    noise_density · √bandwidth_hz (0.08 °/s), and the firmware's samples 10 ms apart are independent. Offset and
+    scale stay for the run, so every movement's summed turn is off the same way. The filter's motion model
+    (motion_model.GYRO_TURN_SIGMA, 0.3°) takes what is left as an independent error per movement; the world does
+    not. The switch "gyro" turns them off (the reading is the true rate or turn plus independent noise, the ideal
+    world's gyro). The twin plays the same model per sample in the rig's MPU-6050 (rig `gyro_errors`)."""
     offset_sigma: float = math.radians(1.0)  # rad/s: the part's ZRO, N(0, σ) a run (typical parts, not the ±20 max)
     offset_walk: float = math.radians(0.002)  # rad/s per √s: the ZRO's wander (warming)
     scale_sigma: float = 0.01  # the run's scale error, 1 + N(0, σ)
+    noise_density: float = math.radians(0.005)  # rad/s/√Hz: the rate noise's spectral density (datasheet)
+    bandwidth_hz: float = 256.0  # the DLPF's bandwidth at DLPF_CFG 0, the firmware's (reset) setting
+
+    @property
+    def sample_sigma(self) -> float:
+        """rad/s: the white noise of one sample of the z rate (the noise density over the DLPF's bandwidth)."""
+        return self.noise_density * math.sqrt(self.bandwidth_hz)
 
 
 class Gyro:
-    """One run's z gyro (GyroErrors): measured turn = true · (1 + scale) + ∫ offset dt, the offset walking."""
+    """One run's z gyro (GyroErrors): a sample at rest reads offset + white noise; a movement's summed turn is
+    true · (1 + scale) + ∫ offset dt + the samples' noise as the firmware sums them; the offset walks with time."""
 
     def __init__(self, errors: GyroErrors | None, seed=None):
         self.errors = errors
-        self.rng = np.random.default_rng([int(seed), GYRO_BIAS_STREAM] if isinstance(seed, (int, np.integer))
-                                         else None)
+        seeded = isinstance(seed, (int, np.integer))
+        self.rng = np.random.default_rng([int(seed), GYRO_BIAS_STREAM] if seeded else None)
         self.offset = float(self.rng.normal(0.0, errors.offset_sigma)) if errors else 0.0  # rad/s
         self.scale = float(self.rng.normal(0.0, errors.scale_sigma)) if errors else 0.0
+        # the seed of the twin's per-sample noise in the rig (its own stream: the draws above stay as they were)
+        self.noise_seed = int(np.random.default_rng([int(seed), GYRO_NOISE_STREAM] if seeded else None)
+                              .integers(0, 2 ** 63))
+
+    @property
+    def sample_sigma(self) -> float:
+        """rad/s: one sample's white noise (0 for the ideal gyro)."""
+        return self.errors.sample_sigma if self.errors else 0.0
 
     def advance(self, duration_s: float) -> float:
         """Let duration_s pass: the offset walks on. Returns the offset's integral over that time (rad)."""
@@ -59,10 +82,19 @@ class Gyro:
         self.offset = walked
         return integral
 
-    def measure(self, turn: float, duration_s: float) -> float:
-        """The turn (rad) of a movement as the gyro sums it over duration_s (before its noise): the true turn
-        through the scale error plus the offset's integral."""
-        return turn * (1.0 + self.scale) + self.advance(duration_s)
+    def read(self, rng) -> float:
+        """One sample of the z rate at rest (rad/s): the offset plus a sample's noise, drawn from rng."""
+        return self.offset + self.sample_sigma * float(rng.standard_normal())
+
+    def measure(self, turn: float, duration_s: float, rng=None) -> float:
+        """The turn (rad) of a movement as the firmware sums the z rate over duration_s: the true turn through the
+        scale error, plus the offset's integral, plus (rng given) the noise of its samples IMU_YAW_PERIOD_MS apart,
+        each held for its period: N(0, sample_sigma² · period · duration)."""
+        summed = turn * (1.0 + self.scale) + self.advance(duration_s)
+        if rng is not None and self.sample_sigma > 0 and duration_s > 0:
+            period = IMU_YAW_PERIOD_MS / 1000.0
+            summed += self.sample_sigma * math.sqrt(period * duration_s) * float(rng.standard_normal())
+        return summed
 
 
 @dataclass(frozen=True)

@@ -275,9 +275,11 @@ class SimCrawler(BaseCrawler):
     reading gets the calibration's sonar noise; readings are rounded to mm as the firmware reports them. The seed makes a run reproducible. The body is a disc of `body_radius`: a wall
     stops its translation at contact (move_with_contact), the rotation still happens; `contacts` counts the
     movements a wall stopped. `measured_turn` is the last MOVE's heading change as an integrated z gyro would
-    measure it: in the physical world through the run's zero-rate offset and scale error (physics.Gyro), which
-    the IMU reply's z rate at rest shows, plus noise of motion_model.GYRO_TURN_SIGMA, drawn from a random stream of
-    its own, so reading it or not leaves the true path of a seed as it was.
+    measure it: in the physical world the part's (physics.Gyro: the run's zero-rate offset, which the IMU reply's z
+    rate at rest shows with a sample's noise, the scale error, the samples' white noise as the firmware sums
+    them); with no gyro physics (the ideal world, or the switch "gyro" off) the true turn plus independent noise
+    of gyro_sigma (motion_model.GYRO_TURN_SIGMA, the figure the filter is told). Both are drawn from a random
+    stream of their own, so reading the IMU or not leaves the true path of a seed as it was.
     """
 
     def __init__(self, scene: Scene, seed=None, calibration: Calibration | None = None,
@@ -368,9 +370,11 @@ class SimCrawler(BaseCrawler):
             return format_reply("MOVE", a[5], a[5], self._move(a))
         if w == "IMU":
             n = self._gyro_rng.normal  # the IMU's own stream: reading it leaves the world's draws alone
-            gz = math.degrees(self.gyro.offset) * 100  # cdps: at rest, the z rate is the gyro's offset
-            return format_reply("IMU", *(int(round(v)) for v in (n(0, 5), n(0, 5), 1000 + n(0, 5), n(0, 20),
-                                                                 n(0, 20), gz + n(0, 20), 2400 + n(0, 10),
+            ax, ay, az, gx, gy = n(0, 5), n(0, 5), 1000 + n(0, 5), n(0, 20), n(0, 20)
+            # cdps: at rest, the z rate is the gyro's offset and a sample's noise (physics.Gyro)
+            gz = (100 * math.degrees(self.gyro.read(self._gyro_rng)) if self.physics.gyro is not None
+                  else n(0, 20))
+            return format_reply("IMU", *(int(round(v)) for v in (ax, ay, az, gx, gy, gz, 2400 + n(0, 10),
                                                                  math.degrees(self.measured_turn) * 100)))
         if w == "STATUS":
             return format_reply("STATUS", {"fw": "sim", "up_ms": int((time.monotonic() - self._t0) * 1000),
@@ -415,9 +419,11 @@ class SimCrawler(BaseCrawler):
         for _ in range(n):
             trace = _movement_trace((b, f, k, lo, hi), tuple(self._us), self.calibration)
             ms += self._drive(trace, cov)
-        # the firmware sums the z rate over the gait and IMU_YAW_SETTLE_MS past it (an ideal gyro: the turn)
-        self.measured_turn = (self.gyro.measure(self._turn, ms / 1000.0 + IMU_YAW_SETTLE_MS / 1000.0)
-                              + float(self._gyro_rng.normal(0.0, self.gyro_sigma)))
+        # the firmware sums the z rate over the gait and IMU_YAW_SETTLE_MS past it: the part's errors (physics.Gyro),
+        # or the ideal gyro's independent noise
+        self.measured_turn = self.gyro.measure(self._turn, ms / 1000.0 + IMU_YAW_SETTLE_MS / 1000.0, self._gyro_rng)
+        if self.physics.gyro is None:
+            self.measured_turn += float(self._gyro_rng.normal(0.0, self.gyro_sigma))
         return int(round(ms))
 
     def _drive(self, trace, noise_sqrt) -> float:

@@ -88,7 +88,8 @@ class Control(unittest.TestCase):
                                 ("imu 1 2 3", "syntax"), ("imu 1 2 3 4 5 6 40000", "range"),
                                 ("fault nosuch on", "range"), ("fault imu_stuck maybe", "range"),
                                 ("gyro 1 0", "range"), ("gyro 40000 10", "range"), ("gyro x", "syntax"),
-                                ("gyro 1 2 3", "syntax"),
+                                ("gyro 1 2 3", "syntax"), ("gyro_errors 1", "syntax"),
+                                ("gyro_errors 0 -1", "range"), ("gyro_errors 0 1 -3", "range"),
                                 ("speed -1", "range"), ("eeprom 1024", "range"), ("eeprom_write 0 abc", "range"),
                                 ("servo trace since x", "range"), ("seed -5", "range"), ("", "syntax")]:
                 rep = r.request(bad)
@@ -352,6 +353,31 @@ class Imu(unittest.TestCase):
             for _ in range(64):
                 r.command("gyro 1 1000000").line
             self.assertTrue(r.request("gyro 1 1000000").startswith("err range gyro queue full"))
+
+    def test_gyro_errors_offset_and_white_noise_per_sample(self):
+        """`gyro_errors ZRO SIGMA SEED` (1/1000 LSB): the part's zero-rate offset on every sample of the z rate, and
+        white noise of SIGMA per 125 us sample (8 kHz, DLPF_CFG 0), seeded; the other registers keep their value."""
+        with start("probe") as r:
+            r.port.line()
+            r.command("imu 0 0 16384 0 0 3 0").line
+            r.ask("i")                                     # wakes the part
+            raw = lambda: r.ask("i").split("data=")[1]
+            gz = lambda: int.from_bytes(bytes.fromhex(raw()[24:28]), "big", signed=True)
+            f = r.command("gyro_errors").values
+            self.assertEqual((f["zro_mlsb"], f["sigma_mlsb"], f["sample_us"], f["dlpf_cfg"]), ("0", "0", "125", "0"))
+            r.command("gyro_errors -7400 0 5").line        # -7.4 LSB: whole LSB in the register
+            self.assertEqual(gz(), 3 - 7)
+            r.command("gyro_errors 0 40000 5").line         # 40 LSB a sample
+            reads = [gz() - 3 for _ in range(120)]
+            mean = sum(reads) / len(reads)
+            sd = (sum((v - mean) ** 2 for v in reads) / (len(reads) - 1)) ** 0.5
+            self.assertLess(abs(mean), 4 * 40 / len(reads) ** 0.5)
+            self.assertAlmostEqual(sd, 40, delta=10)
+            self.assertGreater(len(set(reads)), 40)        # a new sample every read (reads are ms apart)
+            self.assertEqual(raw()[:24], "000000004000000000000000")   # the others untouched
+            f = r.command("gyro_errors 1000 0").values      # no seed: kept
+            self.assertEqual((f["zro_mlsb"], f["seed"]), ("1000", "5"))
+            self.assertEqual(gz(), 4)
 
 
 class Servo(unittest.TestCase):

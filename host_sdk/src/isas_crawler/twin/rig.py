@@ -321,6 +321,14 @@ class Rig:
     def gyro_state(self):
         return self.command("gyro").values
 
+    def gyro_errors(self, zro_mlsb=None, sigma_mlsb=None, seed=None):
+        """The part's own z-rate errors on every sample (1/1000 LSB): zero-rate offset and white noise sigma per
+        125 µs sample, the noise's seed (kept when None); with no arguments, the report (rig.md)."""
+        if zro_mlsb is None:
+            return self.command("gyro_errors").values
+        tail = "" if seed is None else f" {int(seed)}"
+        return self.command(f"gyro_errors {int(zro_mlsb)} {int(sigma_mlsb)}{tail}").values
+
     def fault(self, name, on=True):
         self.command(f"fault {name} {'on' if on else 'off'}")
 

@@ -9,10 +9,14 @@ World) instead queues each ping's echo in the rig from the HC-SR04 acoustics and
 The IMU sees what a level body would: gravity on +z, and on the gyro's z axis the body's rotation. The world
 knows a rotation only once it has consumed the frames that made it, a poll after the fact, so it hands each poll's
 rotation to the rig as a segment of z rate (rig `gyro GZ US`) that lasts as long as those frames did and whose
-rate times duration is that rotation (plus the gyro's noise, rounding carried over to the next segment): the rig
+rate times duration is that rotation (through the gyro's scale error, rounding carried over to the next segment;
+in the ideal world plus a random walk of noise, GYRO_NOISE): the rig
 plays each from the moment it arrives, in simulated time, adding up those that overlap, and the firmware's sum
 over a MOVE and its settling sees the whole turn, a poll late. The world polls every POLL_SIM_S of simulated time
 (poll_period), so the lag stays under the firmware's 300 ms of settling however fast the twin runs.
+The part's own errors on the z rate, its zero-rate offset (walking on with simulated time) and its white noise
+per sample, are the physical world's gyro (physics.Gyro, SimCrawler's too): the world hands offset and noise to
+the rig (`gyro_errors`), which adds them to every sample of the z rate as the firmware reads it.
 The body is a disc (sim.BODY_RADIUS): a wall stops its translation at contact, as in SimCrawler (one rule, in
 sim.move_with_contact); `contacts` counts the body steps a wall stopped.
 """
@@ -50,9 +54,13 @@ DEFAULT_MOTION_NOISE = (1e-4, 2e-3)       # (m, rad): 3 mm over a 9 cm step, 1.4
 IMU_LSB_PER_G = 16384
 IMU_LSB_PER_DPS = 131.0
 IMU_TEMP_C = 25.0
-# The gyro's noise as a random walk of the summed rate: the SDK's spread of a movement's measured turn
-# (motion_model.GYRO_TURN_SIGMA, an assumed figure) over a gait of about 4 s; drawn from a stream of its own.
+# The ideal world's gyro noise (no gyro physics) as a random walk of the summed rate: the SDK's spread of a
+# movement's measured turn (motion_model.GYRO_TURN_SIGMA, an assumed figure) over a gait of about 4 s; drawn from
+# a stream of its own. Played per poll, a single read at rest sees about 1 °/s of it (GYRO_NOISE / √(poll / 2)),
+# far above the part's 0.08 °/s: the physical world has the part's own noise per sample instead (physics.Gyro).
 GYRO_NOISE = motion_model.GYRO_TURN_SIGMA / math.sqrt(4.0)  # rad/√s
+# The part's zero-rate offset goes to the rig again once it has wandered this far (1/1000 LSB)
+GYRO_ZRO_STEP_MLSB = 10
 
 
 def poll_period(speed) -> float:
@@ -76,6 +84,11 @@ def gyro_segment(turn, span_s, residual=0.0):
     want = math.degrees(turn) * IMU_LSB_PER_DPS + residual  # LSB·s
     rounded = int(round(want / (us * 1e-6)))
     return max(-32768, min(32767, rounded)), us, want - rounded * us * 1e-6
+
+
+def mlsb(rate) -> int:
+    """A z rate (rad/s) in 1/1000 of the raw register's LSB (rig `gyro_errors`)."""
+    return int(round(math.degrees(rate) * IMU_LSB_PER_DPS * 1000))
 
 
 def imu_raw(yaw_rate=0.0, temp_c=IMU_TEMP_C):
@@ -120,7 +133,10 @@ PINGS_QUEUED = 10  # pings per sensor the physical world queues in the rig for a
 class World:
     """Scene + true pose; `step()` consumes new servo pulses, `start()` does so every POLL_S in a thread.
 
-    physics (physics.Physics; None: everything on): the physical world of SimCrawler. Its sonar: for every pose
+    physics (physics.Physics; None: everything on): the physical world of SimCrawler. Its gyro: the part's offset,
+    its wander over simulated time, scale error and white noise per sample (physics.Gyro; the rig draws the
+    noise, `gyro_errors`); gyro_noise (default: GYRO_NOISE with no gyro physics, else 0) adds the ideal world's
+    random walk. Its sonar: for every pose
     the body rests at, the world draws PINGS_QUEUED pings per sensor from the HC-SR04 acoustics
     (physics.WorldSonar, sensors 0-3 in turn, as a scan asks for them) and queues them in the rig (`echoes`, one
     per ping: noise, ghosts, crosstalk and dropouts included; rig.md), the static range (the first echo) behind
@@ -129,7 +145,7 @@ class World:
     """
 
     def __init__(self, scene, rig, seed=0, calibration=None, motion_noise=DEFAULT_MOTION_NOISE, poll_s=POLL_S,
-                 body_radius=None, gyro_noise=GYRO_NOISE, physics=None):
+                 body_radius=None, gyro_noise=None, physics=None):
         from .. import sim       # NOTE: late, so the bridge daemon's process never loads the SDK's sim
         from ..physics import Gyro, Physics, WorldSonar, make_walker
         self._sim = sim
@@ -156,7 +172,12 @@ class World:
         self._last_frame = None
         self._imu = None                       # raw IMU values last given to the rig
         self.imu_held = False                  # True while values set by hold_imu() stand
-        self.gyro_noise = float(gyro_noise)    # rad/√s
+        if gyro_noise is None:
+            gyro_noise = GYRO_NOISE if self.physics.gyro is None else 0.0
+        self.gyro_noise = float(gyro_noise)    # rad/√s: the ideal world's random walk of the summed rate
+        self._gyro_errors = None               # (zro, sigma) mLSB last given to the rig
+        self._gyro_seeded = False
+        self._gyro_now_us = None               # simulated time the gyro's offset has walked to
         self._gyro_rng = np.random.default_rng([int(seed), motion_model.GYRO_STREAM] if seed is not None else None)
         self._gyro_residual = 0.0              # LSB·s left over by the segments' rounding
         self.turned = 0.0                      # rad: the true rotation of the last consume()
@@ -273,6 +294,9 @@ class World:
             if self.true_pose != self._queued_pose:
                 self.push_ranges()
         with self._lock:                       # hold_imu() must not be overwritten between check and push
+            if self._gyro_now_us is not None and trace.now_us > self._gyro_now_us:
+                self.gyro.advance((trace.now_us - self._gyro_now_us) * 1e-6)  # the offset wanders with time
+            self._gyro_now_us = trace.now_us
             if not self.imu_held:  # while held, the body's rotation is not the gyro's: nothing is pushed
                 self.push_imu()
                 if self.turn_span_s > 0 and (self.turned != 0.0 or self.gyro_noise > 0):
@@ -282,10 +306,10 @@ class World:
 
     def push_gyro(self, turn, span_s, lag_s=0.0):
         """Give the rig a z-rate segment whose sum is the rotation `turn` (rad) of frames that lasted span_s and
-        ended lag_s ago, through the run's gyro scale error (physics.Gyro), plus the gyro's noise over span_s
-        (gyro_duration says how long it plays). The offset is in the z rate register (push_imu), which the rig adds
-        to the segments, so the firmware sums it over the gait and its settling as it would on the part."""
-        self.gyro.advance(span_s)
+        ended lag_s ago, through the run's gyro scale error (physics.Gyro), plus the ideal world's random walk
+        over span_s (gyro_noise; gyro_duration says how long it plays). The part's offset and noise are the rig's
+        (push_imu, `gyro_errors`), added to every sample, so the firmware sums them over the gait and its settling
+        as it would on the part."""
         measured = (turn * (1.0 + self.gyro.scale)
                     + self.gyro_noise * math.sqrt(span_s) * float(self._gyro_rng.standard_normal()))
         gz, us, self._gyro_residual = gyro_segment(measured, gyro_duration(span_s, lag_s), self._gyro_residual)
@@ -294,12 +318,31 @@ class World:
 
     def push_imu(self, force=False):
         """Give the rig the IMU registers of the body at rest, when they differ from what the rig has (its z rate
-        comes from the gyro segments)."""
-        raw = imu_raw(self.gyro.offset)  # the gyro's zero-rate offset (physics.Gyro; 0 in the ideal world)
+        comes from the gyro segments), and the gyro's own errors (push_gyro_errors)."""
+        raw = imu_raw()
         if force or raw != self._imu:
             self.rig.set_imu(*raw)
             self._imu = raw
+        self.push_gyro_errors(force)
         return raw
+
+    def push_gyro_errors(self, force=False, off=False):
+        """Give the rig the part's zero-rate offset and white noise per sample (physics.Gyro; rig `gyro_errors`),
+        once it has wandered GYRO_ZRO_STEP_MLSB from what the rig has; the noise's seed the first time. off: none
+        (values held by hand). The ideal world's gyro has neither."""
+        want = (0, 0) if off else (mlsb(self.gyro.offset), mlsb(self.gyro.sample_sigma))
+        have = self._gyro_errors
+        if (not force and have is not None and want[1] == have[1]
+                and abs(want[0] - have[0]) < (GYRO_ZRO_STEP_MLSB if want[0] else 1)):
+            return have
+        if self.physics.gyro is None and have is None and want == (0, 0):
+            self._gyro_errors = want        # the rig's reset state: nothing to say
+            return want
+        seed = () if self._gyro_seeded else (self.gyro.noise_seed,)
+        self.rig.gyro_errors(*want, *seed)
+        self._gyro_seeded = True
+        self._gyro_errors = want
+        return want
 
     def hold_imu(self, ax, ay, az, gx, gy, gz, temp):
         """Set raw IMU registers by hand and keep them (the body's motion no longer updates them; the gyro segments
@@ -307,6 +350,7 @@ class World:
         with self._lock:
             self.imu_held = True
             self.rig.clear_gyro()
+            self.push_gyro_errors(off=True)
             self.rig.set_imu(ax, ay, az, gx, gy, gz, temp)
             self._imu = (ax, ay, az, gx, gy, gz, temp)
 
