@@ -67,24 +67,25 @@ static int16_t recv(uint16_t timeout_ms) {
   }
 }
 
-static uint16_t tx_crc, rx_crc;
+// The running CRC of the packet being sent, then of the reply being read (never both at once).
+static uint16_t crc_;
 
 static void put(uint8_t b) {
-  tx_crc = bridge_crc_update(tx_crc, b);
+  crc_ = bridge_crc_update(crc_, b);
   hal_uart_put(b);
 }
 
 // NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
 static __attribute__((noinline)) void send(uint8_t idx, const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb) {
   uint16_t n = (uint16_t)(na + nb);
-  tx_crc = 0xFFFF;
+  crc_ = 0xFFFF;
   put(0xFF);
   put(idx);
   put((uint8_t)(n >> 8));
   put((uint8_t)n);
   while (na--) put(*a++);
   while (nb--) put(*b++);
-  uint16_t crc = tx_crc;
+  uint16_t crc = crc_;
   put((uint8_t)(crc >> 8));
   put((uint8_t)crc);
   bump(&stats.tx);
@@ -93,13 +94,13 @@ static __attribute__((noinline)) void send(uint8_t idx, const uint8_t *a, uint16
 // One reply byte, added to the running CRC.
 static int16_t get(uint16_t timeout_ms) {
   int16_t c = recv(timeout_ms);
-  if (c >= 0) rx_crc = bridge_crc_update(rx_crc, (uint8_t)c);
+  if (c >= 0) crc_ = bridge_crc_update(crc_, (uint8_t)c);
   return c;
 }
 
 // Reads one reply for idx; returns its length (payload beyond rxmax is read and dropped) or -1.
 static int16_t receive(uint8_t idx, uint8_t *rx, uint8_t rxmax) {
-  rx_crc = 0xFFFF;
+  crc_ = 0xFFFF;
   if (get(BRIDGE_REPLY_TIMEOUT_MS) != 0xFF) return -1;
   // NOTE: a stale reply of an earlier index is a failure, as in the stock code.
   if (get(BRIDGE_BYTE_TIMEOUT_MS) != idx) return -1;
@@ -112,7 +113,7 @@ static int16_t receive(uint8_t idx, uint8_t *rx, uint8_t rxmax) {
     if (c < 0) return -1;
     if (i < rxmax) rx[i] = (uint8_t)c;
   }
-  uint16_t crc = rx_crc;
+  uint16_t crc = crc_;
   hi = recv(BRIDGE_BYTE_TIMEOUT_MS);
   lo = recv(BRIDGE_BYTE_TIMEOUT_MS);
   if (hi < 0 || lo < 0) return -1;

@@ -53,6 +53,16 @@ uint16_t hal_free_ram(void);         // bytes between the heap/bss end and the s
 #define HAL_RESET_JTAG 0x10
 #define HAL_RESET_USB 0x20
 
+// A module's state as one static struct reached through hal_base(&state): the compiler no longer knows the
+// address, so every field is read and written through a pointer register with a displacement (ldd/std, 2 B on
+// the AVR) instead of with its absolute address (lds/sts, 4 B each). NOTE: the flash it saves is measured per
+// module in docs/firmware.md.
+template <typename T>
+static inline T *hal_base(T *p) {
+  __asm__("" : "+r"(p));
+  return p;
+}
+
 // Portable helpers: atomic blocks (main loop vs. ISR) and tables kept in flash.
 #ifdef __AVR__
 #include <avr/pgmspace.h>

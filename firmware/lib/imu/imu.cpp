@@ -12,18 +12,21 @@
 #define PWR_CLOCK_PLL_X 0x01  // awake, clocked from the X gyro (the register map's advice)
 
 static bool awake;
-static bool yaw_on;
-static int16_t yaw_rate;   // the last z rate read, in 0.01 deg/s * 1.024 (see yaw_add)
-static uint32_t yaw_t;     // ms, when it was read
-static int32_t yaw_sum;    // yaw_rate times ms: 1/1024 of 0.01 deg
-static bool yaw_settling;  // the gait ended; the sum runs until yaw_end
-static uint32_t yaw_end;
+// The yaw sum's state (hal_base: one pointer for all fields).
+static struct {
+  bool on;
+  bool settling;   // the gait ended; the sum runs until end
+  int16_t rate;    // the last z rate read, in 0.01 deg/s * 1.024 (see yaw_add)
+  uint16_t t;      // ms (low 16 bits), when it was read
+  int32_t sum;     // rate times ms: 1/1024 of 0.01 deg
+  uint16_t end;    // ms (low 16 bits), when the settling ends
+} yaw_state;
 
 void imu_init(void) {
   twi_init();
   awake = false;
-  yaw_on = false;
-  yaw_sum = 0;
+  yaw_state.on = false;
+  yaw_state.sum = 0;
 }
 
 static uint8_t to_error(uint8_t twi) {
@@ -66,53 +69,60 @@ static uint8_t read_awake(uint8_t reg, uint8_t *b, uint8_t n) {
 // (YAW_RATE_MUL = 100/131 * 1.024 in 16.16) times ms is 1/1024 of 0.01 deg, so no 32-bit division.
 // NOTE: the sum saturates beyond what imu_yaw_cdeg can report, at +-625 * 65536 so that the test is on the
 // high half only. A piece (the time between two background calls, which the watchdog keeps below 2 s) is
-// taken in 16 bits: below 65 s, a 16 x 16 multiply. Both together: about 30 B less flash than in 32 bits.
+// taken in 16 bits: below 65 s, a 16 x 16 multiply. Both together: about 30 B less flash than in 32 bits. The
+// times themselves are kept in 16 bits too (the settling's end is compared signed: it lies < 32 s ahead).
 #define YAW_RATE_MUL 51228u
 #define YAW_SUM_LIMIT_HI 625
 #define YAW_SUM_LIMIT ((int32_t)YAW_SUM_LIMIT_HI << 16)
 
-static void yaw_add(uint32_t now_ms) {
-  int32_t s = yaw_sum + (int32_t)yaw_rate * (uint16_t)(now_ms - yaw_t);
+static void yaw_add(uint16_t now_ms) {
+  auto *y = hal_base(&yaw_state);
+  int32_t s = y->sum + (int32_t)y->rate * (uint16_t)(now_ms - y->t);
   int16_t hi = (int16_t)((uint32_t)s >> 16);
   if (hi >= YAW_SUM_LIMIT_HI) s = YAW_SUM_LIMIT;
   else if (hi < -YAW_SUM_LIMIT_HI) s = -YAW_SUM_LIMIT;
-  yaw_sum = s;
-  yaw_t = now_ms;
+  y->sum = s;
+  y->t = now_ms;
 }
 
-static void yaw_sample(uint32_t now_ms) {
+static void yaw_sample(uint16_t now_ms) {
   yaw_add(now_ms);
   static uint8_t b[2];
-  yaw_rate = read_awake(REG_GYRO_ZOUT_H, b, 2) ? 0 : scale((int16_t)((uint16_t)b[0] << 8 | b[1]), YAW_RATE_MUL);
+  hal_base(&yaw_state)->rate =
+      read_awake(REG_GYRO_ZOUT_H, b, 2) ? 0 : scale((int16_t)((uint16_t)b[0] << 8 | b[1]), YAW_RATE_MUL);
 }
 
 void imu_yaw_start(uint32_t now_ms) {
-  yaw_rate = 0;
-  yaw_t = now_ms;
+  auto *y = hal_base(&yaw_state);
+  y->rate = 0;
+  y->t = now_ms;
   yaw_sample(now_ms);
-  yaw_sum = 0;
-  yaw_on = true;
-  yaw_settling = false;
+  y->sum = 0;
+  y->on = true;
+  y->settling = false;
 }
 
 void imu_yaw_poll(uint32_t now_ms) {
-  if (!yaw_on) return;
-  if (yaw_settling && (int32_t)(now_ms - yaw_end) >= 0) {
-    yaw_add(yaw_end);  // the last piece ends where the settling does
-    yaw_on = false;
-  } else if (now_ms - yaw_t >= IMU_YAW_PERIOD_MS) {
-    yaw_sample(now_ms);
+  auto *y = hal_base(&yaw_state);
+  if (!y->on) return;
+  uint16_t now = (uint16_t)now_ms;
+  if (y->settling && (int16_t)(now - y->end) >= 0) {
+    yaw_add(y->end);  // the last piece ends where the settling does
+    y->on = false;
+  } else if ((uint16_t)(now - y->t) >= IMU_YAW_PERIOD_MS) {
+    yaw_sample(now);
   }
 }
 
 void imu_yaw_stop(uint32_t now_ms) {
-  if (!yaw_on || yaw_settling) return;
-  yaw_settling = true;
-  yaw_end = now_ms + IMU_YAW_SETTLE_MS;
+  auto *y = hal_base(&yaw_state);
+  if (!y->on || y->settling) return;
+  y->settling = true;
+  y->end = (uint16_t)(now_ms + IMU_YAW_SETTLE_MS);
 }
 
 int16_t imu_yaw_cdeg(void) {
-  int32_t c = (yaw_sum + 512) >> 10;  // to 0.01 deg, to nearest (an arithmetic shift: halves round up)
+  int32_t c = (hal_base(&yaw_state)->sum + 512) >> 10;  // to 0.01 deg, to nearest (an arithmetic shift: halves round up)
   return c > 32767 ? 32767 : c < -32767 ? -32767 : (int16_t)c;
 }
 

@@ -47,24 +47,28 @@ void reply_pstr(Reply *r, const char *s) {
   for (char c; (c = (char)pgm_read_byte(s)) != 0; s++) reply_char(r, c);
 }
 
-// Digits by repeated subtraction of powers of ten: no 32-bit division on the AVR.
-static const uint32_t pow10[] PROGMEM = {1000000000UL, 100000000UL, 10000000UL, 1000000UL, 100000UL,
-                                         10000UL,      1000UL,      100UL,      10UL,      1UL};
-
-void reply_uint(Reply *r, uint32_t u) {
-  bool started = false;
-  for (uint8_t i = 0; i < 10; i++) {
-    uint32_t p = pgm_read_dword(&pow10[i]);
-    char d = '0';
-    while (u >= p) {
-      u -= p;
-      d++;
-    }
-    if (d != '0' || started || i == 9) {
-      reply_char(r, d);
-      started = true;
+// u / 10 in place, bit by bit (shift and subtract: no libgcc division); returns the remainder. The quotient's
+// bits go into the low end of u as its high bits move out into the remainder.
+static uint8_t divmod10(uint32_t *u) {
+  uint32_t v = *u;
+  uint8_t rem = 0;
+  for (uint8_t i = 0; i < 32; i++) {
+    rem = (uint8_t)(rem << 1 | ((int32_t)v < 0));
+    v <<= 1;
+    if (rem >= 10) {
+      rem = (uint8_t)(rem - 10);
+      v |= 1;
     }
   }
+  *u = v;
+  return rem;
+}
+
+// The last digit is known first: the higher ones are printed by the recursion before it (at most 10 deep).
+void reply_uint(Reply *r, uint32_t u) {
+  uint8_t d = divmod10(&u);
+  if (u) reply_uint(r, u);
+  reply_char(r, (char)('0' + d));
 }
 
 void reply_int(Reply *r, int32_t v) {
@@ -87,12 +91,19 @@ static uint8_t reset_word(uint8_t f) {
   return W_UNKNOWN;
 }
 
-enum { C_U8 = 1, C_I16, C_U16, C_U32, C_BOOL, C_GAIT, C_RESET, C_ERROR };
+enum { C_U8 = 1, C_I16, C_U16, C_U32, C_BOOL, C_GAIT, C_RESET, C_ERROR, C_NEXT = 0x0E, C_IS, C_FIRST };
+static_assert(J_NEXT[0] == C_NEXT && J_IS[0] == C_IS && J_FIRST[0] == C_FIRST, "reply.h: the key markers");
+static const char key_marks[] PROGMEM = ",\"\":{\"";  // what C_NEXT, C_IS, C_FIRST stand for
 
 void reply_fmt(Reply *r, const char *fmt, const void *rec) {
   const uint8_t *p = (const uint8_t *)rec;
   for (uint8_t c; (c = pgm_read_byte(fmt)) != 0; fmt++) {
     if (c > C_ERROR) {
+      if (c >= C_NEXT && c <= C_FIRST) {
+        const char *m = &key_marks[2 * (c - C_NEXT)];
+        reply_char(r, (char)pgm_read_byte(m));
+        c = pgm_read_byte(m + 1);
+      }
       reply_char(r, (char)c);
       continue;
     }
@@ -137,7 +148,7 @@ static uint8_t rec[3];
 
 void reply_error(Reply *r, uint8_t code) {
   rec[0] = rec[1] = code;
-  reply_fmt(r, PSTR("{\"err\":" F_U8 ",\"name\":\"" F_ERROR "\"}"), rec);
+  reply_fmt(r, PSTR(J_FIRST "err" J_IS F_U8 J_NEXT "name" J_IS "\"" F_ERROR "\"}"), rec);
 }
 
 void reply_header(Reply *r, uint16_t status) {
@@ -148,7 +159,7 @@ void reply_header(Reply *r, uint16_t status) {
 
 void reply_us(Reply *r, uint8_t sensor, const int16_t *mm, uint8_t n) {
   rec[0] = sensor;
-  reply_fmt(r, PSTR("{\"us\":" F_U8 ",\"mm\":["), rec);
+  reply_fmt(r, PSTR(J_FIRST "us" J_IS F_U8 J_NEXT "mm" J_IS "["), rec);
   for (uint8_t i = 0; i < n; i++) {
     if (i) reply_char(r, ',');
     if (mm[i] < 0) reply_pstr(r, PSTR("null"));
@@ -158,38 +169,40 @@ void reply_us(Reply *r, uint8_t sensor, const int16_t *mm, uint8_t n) {
 }
 
 void reply_move(Reply *r, const GaitResult *g) {
-  reply_fmt(r, PSTR("{\"move\":" F_U8 ",\"done\":" F_U8 ",\"ms\":" F_U32), g);
-  reply_pstr(r, g->stopped ? PSTR(",\"stopped\":true}") : PSTR("}"));
+  reply_fmt(r, PSTR(J_FIRST "move" J_IS F_U8 J_NEXT "done" J_IS F_U8 J_NEXT "ms" J_IS F_U32), g);
+  reply_fmt(r, g->stopped ? PSTR(J_NEXT "stopped" J_IS "true}") : PSTR("}"), g);  // no fields: key markers only
 }
 
 void reply_servo(Reply *r, uint8_t servo, uint16_t us) {
   rec[0] = servo;
   rec[1] = (uint8_t)us;  // little-endian, as reply_fmt reads it
   rec[2] = (uint8_t)(us >> 8);
-  reply_fmt(r, PSTR("{\"servo\":" F_U8 ",\"us\":" F_U16 "}"), rec);
+  reply_fmt(r, PSTR(J_FIRST "servo" J_IS F_U8 J_NEXT "us" J_IS F_U16 "}"), rec);
 }
 
 void reply_console(Reply *r, uint8_t stored, uint8_t active) {
   rec[0] = stored;
   rec[1] = active;
-  reply_fmt(r, PSTR("{\"console\":" F_U8 ",\"active\":" F_U8 "}"), rec);
+  reply_fmt(r, PSTR(J_FIRST "console" J_IS F_U8 J_NEXT "active" J_IS F_U8 "}"), rec);
 }
 
 void reply_stop(Reply *r, bool was_moving) {
   rec[0] = was_moving;
-  reply_fmt(r, PSTR("{\"stop\":true,\"was\":\"" F_GAIT "\"}"), rec);
+  reply_fmt(r, PSTR(J_FIRST "stop" J_IS "true" J_NEXT "was" J_IS "\"" F_GAIT "\"}"), rec);
 }
 
 void reply_imu(Reply *r, const ImuReading *m) {
-  reply_fmt(r, PSTR("{\"ax_mg\":" F_I16 ",\"ay_mg\":" F_I16 ",\"az_mg\":" F_I16 ",\"gx_cdps\":" F_I16
-                    ",\"gy_cdps\":" F_I16 ",\"gz_cdps\":" F_I16 ",\"temp_cC\":" F_I16 ",\"yaw_cdeg\":" F_I16 "}"),
+  reply_fmt(r, PSTR(J_FIRST "ax_mg" J_IS F_I16 J_NEXT "ay_mg" J_IS F_I16 J_NEXT "az_mg" J_IS F_I16 J_NEXT "gx_cdps" J_IS
+                    F_I16 J_NEXT "gy_cdps" J_IS F_I16 J_NEXT "gz_cdps" J_IS F_I16 J_NEXT "temp_cC" J_IS F_I16
+                    J_NEXT "yaw_cdeg" J_IS F_I16 "}"),
             m);
 }
 
 void reply_status(Reply *r, const StatusData *s) {
-  reply_fmt(r, PSTR("{\"fw\":\"" FW_VERSION "\",\"up_ms\":" F_U32 ",\"reset\":\"" F_RESET "\",\"ram_free\":" F_U16
-                    ",\"gait\":\"" F_GAIT "\",\"servo_us\":[" F_U16 "," F_U16 "," F_U16 "," F_U16 "],\"link\":{\"up\":" F_BOOL
-                    ",\"rx\":" F_U32 ",\"tx\":" F_U32 ",\"crc\":" F_U32 ",\"retry\":" F_U32 ",\"restart\":" F_U32
-                    "},\"err\":" F_U8 "}"),
+  reply_fmt(r, PSTR(J_FIRST "fw" J_IS "\"" FW_VERSION "\"" J_NEXT "up_ms" J_IS F_U32 J_NEXT "reset" J_IS "\"" F_RESET "\""
+                    J_NEXT "ram_free" J_IS F_U16 J_NEXT "gait" J_IS "\"" F_GAIT "\"" J_NEXT "servo_us" J_IS "[" F_U16 ","
+                    F_U16 "," F_U16 "," F_U16 "]" J_NEXT "link" J_IS J_FIRST "up" J_IS F_BOOL J_NEXT "rx" J_IS F_U32
+                    J_NEXT "tx" J_IS F_U32 J_NEXT "crc" J_IS F_U32 J_NEXT "retry" J_IS F_U32 J_NEXT "restart" J_IS F_U32
+                    "}" J_NEXT "err" J_IS F_U8 "}"),
             s);
 }

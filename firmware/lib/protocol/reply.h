@@ -18,7 +18,7 @@ struct Reply {
 void reply_init(Reply *r, char *buf, uint16_t cap);
 void reply_char(Reply *r, char c);
 void reply_str(Reply *r, const char *s);    // RAM string
-void reply_pstr(Reply *r, const char *s);   // flash string (PSTR)
+void reply_pstr(Reply *r, const char *s);   // flash string (PSTR), as it is
 void reply_int(Reply *r, int32_t v);
 void reply_uint(Reply *r, uint32_t v);
 // The one formatter: fmt is in flash; each field marker below prints the next field of the record rec,
@@ -32,6 +32,10 @@ void reply_uint(Reply *r, uint32_t v);
 #define F_GAIT "\x06"   // bool: idle / moving
 #define F_RESET "\x07"  // uint8_t MCUSR flags: the reset cause's name
 #define F_ERROR "\x08"  // uint8_t error code: its name ("unknown" if none)
+// and three markers that stand for the two characters around a JSON key (one byte of flash each instead of two):
+#define J_FIRST "\x10"  // {"  before the first key
+#define J_NEXT "\x0e"   // ,"  before every other key
+#define J_IS "\x0f"     // ":  after a key
 #define REPLY_RECORD __attribute__((packed))
 void reply_fmt(Reply *r, const char *fmt, const void *rec);
 

@@ -9,7 +9,8 @@
 static ExecFn exec_fn;
 static DeferredFn done_fn;
 static bool listening;
-static uint32_t next_start_ms;
+static bool backoff;  // a start-up failed or the listen was refused: wait until next_start_ms
+static uint16_t next_start_ms;  // NOTE: compared signed: at most BRIDGE_RESTART_BACKOFF_MS ahead
 // NOTE: 16-bit, as every span measured from them stays far below 65 s; a wrapped one at worst waits
 // one more poll or keepalive period.
 static uint16_t last_accept_ms, client_since_ms, keepalive_ms;
@@ -23,7 +24,7 @@ void rest_init(ExecFn exec, DeferredFn done) {
   done_fn = done;
   listening = false;
   client = move_client = NO_CLIENT;
-  next_start_ms = 0;
+  backoff = false;
 }
 
 bool rest_listening(void) { return listening && bridge_up(); }
@@ -96,12 +97,14 @@ static void serve_client(void) {
 }
 
 void rest_poll(void) {
-  uint32_t now = hal_millis();
+  uint16_t now = (uint16_t)hal_millis();
   if (!bridge_up()) {
     drop_clients();
-    if ((int32_t)(now - next_start_ms) < 0) return;
+    if (backoff && (int16_t)(now - next_start_ms) < 0) return;
+    backoff = false;
     if (!bridge_start()) {
-      next_start_ms = hal_millis() + BRIDGE_RESTART_BACKOFF_MS;
+      backoff = true;
+      next_start_ms = (uint16_t)(hal_millis() + BRIDGE_RESTART_BACKOFF_MS);
       return;
     }
   }
@@ -109,15 +112,16 @@ void rest_poll(void) {
     listening = bridge_listen(BRIDGE_PORT);
     if (!listening) {
       bridge_down();  // the bridge refused: start it afresh
-      next_start_ms = hal_millis() + BRIDGE_RESTART_BACKOFF_MS;
+      backoff = true;
+      next_start_ms = (uint16_t)(hal_millis() + BRIDGE_RESTART_BACKOFF_MS);
       return;
     }
   }
   serve_deferred();
   if (client != NO_CLIENT) {
     serve_client();
-  } else if ((uint16_t)((uint16_t)now - last_accept_ms) >= BRIDGE_POLL_MS) {
-    last_accept_ms = (uint16_t)now;
+  } else if ((uint16_t)(now - last_accept_ms) >= BRIDGE_POLL_MS) {
+    last_accept_ms = now;
     int16_t id = bridge_accept();
     if (id >= 0) {
       client = id;
