@@ -13,17 +13,20 @@ static_assert(ERR_IMU_STUCK - ERR_IMU_ABSENT == IMU_STUCK - IMU_ABSENT &&
                   ERR_IMU_BAD_ID - ERR_IMU_ABSENT == IMU_BAD_ID - IMU_ABSENT,
               "the IMU errors of docs/errors.csv follow the order of ImuStatus");
 
-static bool serial1_console;     // Serial1 is a line console (since reset)
-static uint8_t last_err;
-static uint8_t move_owner;       // exec_init: ORIGIN_NONE
-static bool move_ended;          // the gait ended; its reply is not sent yet
-static uint8_t line_origin;      // of the line being run
+// The executor's state, one struct (its fields are reached from one address: less flash than separate variables).
+static struct {
+  bool serial1_console;     // Serial1 is a line console (since reset)
+  uint8_t last_err;
+  uint8_t move_owner;       // exec_init: ORIGIN_NONE
+  bool move_ended;          // the gait ended; its reply is not sent yet
+  uint8_t line_origin;      // of the line being run
+} x;
 
 void exec_init(bool serial1_is_console) {
-  serial1_console = serial1_is_console;
-  last_err = 0;
-  move_owner = ORIGIN_NONE;
-  move_ended = false;
+  x.serial1_console = serial1_is_console;
+  x.last_err = 0;
+  x.move_owner = ORIGIN_NONE;
+  x.move_ended = false;
 }
 
 // NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
@@ -49,8 +52,8 @@ static uint8_t run_us(const Command *c, Reply *r) {
 static uint8_t run_move(const Command *c, Reply *) {
   GaitMove m = {(int8_t)c->arg[0], (int8_t)c->arg[1], (int8_t)c->arg[2],
                 (uint8_t)c->arg[3], (uint8_t)c->arg[4], (uint8_t)c->arg[5]};
-  move_owner = line_origin;
-  move_ended = false;
+  x.move_owner = x.line_origin;
+  x.move_ended = false;
   uint32_t now = hal_millis();
   gait_start(&m, now);
   imu_yaw_start(now);
@@ -73,11 +76,11 @@ static uint8_t run_status(const Command *, Reply *r) {
   s.ram_free = hal_free_ram();
   s.moving = gait_running();
   for (uint8_t i = 0; i < SERVO_COUNT; i++) s.servo_us[i] = servo_pos_us(i);
-  s.link_up = !serial1_console && bridge_up();
+  s.link_up = !x.serial1_console && bridge_up();
   // NOTE: one copy of the five counters, not five (about 100 B less flash); their order is the reply's.
   static_assert(sizeof *ls == 5 * sizeof(uint32_t), "BridgeStats: rx, tx, crc, retry, restart as StatusData");
   memcpy(&s.rx, ls, sizeof *ls);
-  s.err = last_err;
+  s.err = x.last_err;
   reply_status(r, &s);
   return ERR_NONE;
 }
@@ -85,7 +88,7 @@ static uint8_t run_status(const Command *, Reply *r) {
 static uint8_t run_stop(const Command *, Reply *r) {
   uint32_t now = hal_millis();
   bool was = gait_stop(now);
-  if (was) move_ended = true;
+  if (was) x.move_ended = true;
   imu_yaw_stop(now);
   reply_stop(r, was);
   return ERR_NONE;
@@ -101,7 +104,7 @@ static uint8_t run_servo(const Command *c, Reply *r) {
 static uint8_t run_console(const Command *c, Reply *r) {
   if (c->argc == 1 && !hal_eeprom_write(EEPROM_CONSOLE_ADDR, (uint8_t)(EEPROM_CONSOLE_MAGIC | c->arg[0])))
     return ERR_EEPROM_WRITE;
-  reply_console(r, exec_stored_console(), serial1_console ? 1 : 0);
+  reply_console(r, exec_stored_console(), x.serial1_console ? 1 : 0);
   return ERR_NONE;
 }
 
@@ -122,11 +125,11 @@ uint16_t exec_line(uint8_t origin, const LineBuffer *line, uint8_t state, Reply 
   if (!err) {
     const Row *row = &rows[cmd.id - 1];
     if (gait_running() && !pgm_read_byte(&row->while_moving)) err = ERR_BUSY;
-    line_origin = origin;
+    x.line_origin = origin;
     if (!err) err = ((Handler)pgm_read_ptr(&row->run))(&cmd, r);
   }
   if (err) {
-    last_err = err;
+    x.last_err = err;
     r->len = 0;  // NOTE: a reply cut short by an error is replaced, never mixed
     reply_error(r, err);
     return error_http(err);
@@ -137,16 +140,16 @@ uint16_t exec_line(uint8_t origin, const LineBuffer *line, uint8_t state, Reply 
 void exec_poll(void) {
   uint32_t now = hal_millis();
   if (gait_poll(now)) {
-    move_ended = true;
+    x.move_ended = true;
     imu_yaw_stop(now);
   }
   imu_yaw_poll(now);  // nothing unless a gait's sum is running
 }
 
-uint8_t exec_move_waiting(void) { return move_ended ? move_owner : ORIGIN_NONE; }
+uint8_t exec_move_waiting(void) { return x.move_ended ? x.move_owner : ORIGIN_NONE; }
 
 void exec_move_reply(Reply *r) {
   reply_move(r, gait_result());
-  move_ended = false;
-  move_owner = ORIGIN_NONE;
+  x.move_ended = false;
+  x.move_owner = ORIGIN_NONE;
 }
