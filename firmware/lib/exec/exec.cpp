@@ -61,7 +61,7 @@ static uint8_t run_move(const Command *c, Reply *) {
 }
 
 static uint8_t run_imu(const Command *, Reply *r) {
-  ImuReading m = {0, 0, 0, 0, 0, 0, 0, 0};
+  ImuReading m;  // NOTE: imu_read fills every field when it succeeds
   uint8_t e = imu_read(&m);
   if (e != IMU_OK) return (uint8_t)(ERR_IMU_ABSENT - IMU_ABSENT + e);
   reply_imu(r, &m);
@@ -120,7 +120,7 @@ static const Row rows[] PROGMEM = {
 static_assert(sizeof rows / sizeof rows[0] == CMD_CONSOLE, "one row per command of protocol.h");
 
 uint16_t exec_line(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r) {
-  Command cmd = {CMD_NONE, 0, {0, 0, 0, 0, 0, 0}};
+  Command cmd;  // NOTE: proto_parse clears it
   uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, line->len, &cmd);
   if (!err) {
     const Row *row = &rows[cmd.id - 1];

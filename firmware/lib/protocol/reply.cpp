@@ -7,11 +7,12 @@
 // Words printed by '@' in a format: fixed words first, then the error names (code + WORD_ERRORS - 1).
 #define X_NAME(code, NAME, name, http) #name "\0"
 static const char words[] PROGMEM =
-    "false\0true\0idle\0moving\0unknown\0power\0external\0brownout\0watchdog\0jtag\0usb\0"
+    "false\0true\0idle\0moving\0watchdog\0brownout\0jtag\0usb\0external\0power\0unknown\0"
     ERROR_TABLE(X_NAME);
 #undef X_NAME
-enum { W_FALSE, W_TRUE, W_IDLE, W_MOVING, W_UNKNOWN, W_POWER, W_EXTERNAL, W_BROWNOUT, W_WATCHDOG, W_JTAG,
-       W_USB, WORD_ERRORS };
+// NOTE: the reset causes in the order they win (reset_word), "unknown" after them.
+enum { W_FALSE, W_TRUE, W_IDLE, W_MOVING, W_WATCHDOG, W_BROWNOUT, W_JTAG, W_USB, W_EXTERNAL, W_POWER, W_UNKNOWN,
+       WORD_ERRORS };
 #define X_HTTP(code, NAME, name, http) http,
 static const uint16_t error_status[] PROGMEM = {ERROR_TABLE(X_HTTP)};
 #undef X_HTTP
@@ -80,15 +81,15 @@ void reply_int(Reply *r, int32_t v) {
   reply_uint(r, u);
 }
 
+// The reset cause's word: the first flag set in this order (several may be set; no flag at all: the
+// bootloader cleared them, "unknown").
+static const uint8_t reset_bits[] PROGMEM = {HAL_RESET_WATCHDOG, HAL_RESET_BROWNOUT, HAL_RESET_JTAG, HAL_RESET_USB,
+                                             HAL_RESET_EXTERNAL, HAL_RESET_POWER};
+static_assert(sizeof reset_bits == W_UNKNOWN - W_WATCHDOG, "reply: one word per reset flag, in reset_bits' order");
 static uint8_t reset_word(uint8_t f) {
-  // NOTE: the watchdog wins (several flags may be set); no flag at all: the bootloader cleared them.
-  if (f & HAL_RESET_WATCHDOG) return W_WATCHDOG;
-  if (f & HAL_RESET_BROWNOUT) return W_BROWNOUT;
-  if (f & HAL_RESET_JTAG) return W_JTAG;
-  if (f & HAL_RESET_USB) return W_USB;
-  if (f & HAL_RESET_EXTERNAL) return W_EXTERNAL;
-  if (f & HAL_RESET_POWER) return W_POWER;
-  return W_UNKNOWN;
+  uint8_t w = W_WATCHDOG;
+  for (const uint8_t *b = reset_bits; w < W_UNKNOWN && !(f & pgm_read_byte(b)); b++) w++;
+  return w;
 }
 
 enum { C_U8 = 1, C_I16, C_U16, C_U32, C_BOOL, C_GAIT, C_RESET, C_ERROR, C_NEXT = 0x0E, C_IS, C_FIRST };
@@ -107,21 +108,21 @@ void reply_fmt(Reply *r, const char *fmt, const void *rec) {
       reply_char(r, (char)c);
       continue;
     }
-    uint32_t v = *p++;  // little-endian, as the record
-    if (c == C_I16 || c == C_U16 || c == C_U32) v |= (uint16_t)(*p++ << 8);
-    if (c == C_U32) {
-      v |= (uint32_t)p[0] << 16 | (uint32_t)p[1] << 24;
-      p += 2;
-    }
+    // The field: 1, 2 or 4 bytes, little-endian as the record, read from its last byte down.
+    uint8_t n = c == C_U32 ? 4 : c == C_I16 || c == C_U16 ? 2 : 1;
+    p += n;
+    uint32_t v = 0;
+    for (uint8_t i = 1; i <= n; i++) v = v << 8 | p[-i];
     if (c == C_I16) {
       reply_int(r, (int16_t)v);
     } else if (c <= C_U32) {
       reply_uint(r, v);
     } else {
-      uint8_t w = c == C_BOOL ? (uint8_t)(W_FALSE + (v != 0))
-                : c == C_GAIT ? (uint8_t)(W_IDLE + (v != 0))
-                : c == C_RESET ? reset_word((uint8_t)v)
-                : v >= 1 && v <= ERROR_COUNT ? (uint8_t)(WORD_ERRORS - 1 + v) : (uint8_t)W_UNKNOWN;
+      uint8_t b = (uint8_t)v;  // the word fields are one byte
+      uint8_t w = c == C_BOOL ? (uint8_t)(W_FALSE + (b != 0))
+                : c == C_GAIT ? (uint8_t)(W_IDLE + (b != 0))
+                : c == C_RESET ? reset_word(b)
+                : b >= 1 && b <= ERROR_COUNT ? (uint8_t)(WORD_ERRORS - 1 + b) : (uint8_t)W_UNKNOWN;
       reply_pstr(r, word(w));
     }
   }
