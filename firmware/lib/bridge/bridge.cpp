@@ -185,22 +185,26 @@ static int16_t call(const uint8_t *a, uint16_t na, const uint8_t *b, uint16_t nb
   return n;
 }
 
-// A socket command: letter, id, then an optional byte; returns the reply length or BRIDGE_FAIL.
-static int16_t sock(uint8_t letter, uint8_t id, uint8_t extra, uint8_t nextra, const char *data, uint16_t n,
-                    uint8_t *rx, uint8_t rxmax) {
-  static uint8_t cmd[3];  // NOTE: static, so its callers need no stack frame (as reply1 below)
-  cmd[0] = letter;
-  cmd[1] = id;
-  cmd[2] = extra;
-  return call(cmd, (uint16_t)(2 + nextra), (const uint8_t *)data, n, rx, rxmax);
-}
-
+// The header of a socket command: letter, id, then an optional byte. NOTE: static, so its callers need no
+// stack frame (as reply1 below).
+static uint8_t cmd[3];
 // NOTE: the one-byte replies of the socket commands land here, not in a buffer on each caller's stack (every
 // stack frame costs its function about 40 B of flash).
 static uint8_t reply1;
 
+// A socket command without its optional byte, then data; its one-byte reply in reply1. Returns the reply
+// length or BRIDGE_FAIL. NOTE: out of line, with four arguments (its three callers load no more): -72 B.
+static __attribute__((noinline)) int16_t sock(uint8_t letter, uint8_t id, const char *data, uint16_t n) {
+  cmd[0] = letter;
+  cmd[1] = id;
+  return call(cmd, 2, (const uint8_t *)data, n, &reply1, 1);
+}
+
 bool bridge_listen(uint16_t port) {
-  int16_t n = sock('N', (uint8_t)(port >> 8), (uint8_t)port, 1, "127.0.0.1", 9, &reply1, 1);
+  cmd[0] = 'N';
+  cmd[1] = (uint8_t)(port >> 8);
+  cmd[2] = (uint8_t)port;
+  int16_t n = call(cmd, 3, (const uint8_t *)"127.0.0.1", 9, &reply1, 1);
   return n == 1 && reply1 == 1;
 }
 
@@ -210,14 +214,19 @@ int16_t bridge_accept(void) {
   return n == 0 ? -1 : reply1;
 }
 
-int16_t bridge_read(uint8_t id, uint8_t *buf, uint8_t max) { return sock('K', id, max, 1, 0, 0, buf, max); }
+int16_t bridge_read(uint8_t id, uint8_t *buf, uint8_t max) {
+  cmd[0] = 'K';
+  cmd[1] = id;
+  cmd[2] = max;
+  return call(cmd, 3, 0, 0, buf, max);
+}
 
-bool bridge_write(uint8_t id, const char *data, uint16_t n) { return sock('l', id, 0, 0, data, n, &reply1, 1) >= 0; }
+bool bridge_write(uint8_t id, const char *data, uint16_t n) { return sock('l', id, data, n) >= 0; }
 
 int8_t bridge_connected(uint8_t id) {
-  int16_t n = sock('L', id, 0, 0, 0, 0, &reply1, 1);
+  int16_t n = sock('L', id, 0, 0);
   if (n < 0) return BRIDGE_FAIL;
   return (int8_t)(n == 1 && reply1 == 1);
 }
 
-bool bridge_close(uint8_t id) { return sock('j', id, 0, 0, 0, 0, &reply1, 1) >= 0; }
+bool bridge_close(uint8_t id) { return sock('j', id, 0, 0) >= 0; }
