@@ -200,7 +200,9 @@ void reply_imu(Reply *r, const ImuReading *m) {
 }
 
 void reply_status(Reply *r, const StatusData *s) {
-  reply_fmt(r, PSTR(J_FIRST "fw" J_IS "\"" FW_VERSION "\"" J_NEXT "up_ms" J_IS F_U32 J_NEXT "reset" J_IS "\"" F_RESET "\""
+  // NOTE: the first key as it is on the wire, not in key markers: the SDK's deploy finds the firmware's version
+  // in the image by this text (deploy/commands.py, firmware_version).
+  reply_fmt(r, PSTR("{\"fw\":\"" FW_VERSION "\"" J_NEXT "up_ms" J_IS F_U32 J_NEXT "reset" J_IS "\"" F_RESET "\""
                     J_NEXT "ram_free" J_IS F_U16 J_NEXT "gait" J_IS "\"" F_GAIT "\"" J_NEXT "servo_us" J_IS "[" F_U16 ","
                     F_U16 "," F_U16 "," F_U16 "]" J_NEXT "link" J_IS J_FIRST "up" J_IS F_BOOL J_NEXT "rx" J_IS F_U32
                     J_NEXT "tx" J_IS F_U32 J_NEXT "crc" J_IS F_U32 J_NEXT "retry" J_IS F_U32 J_NEXT "restart" J_IS F_U32
