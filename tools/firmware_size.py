@@ -124,8 +124,12 @@ def defined_in(name):
                           r"\s*(\[[^\]]*\]\s*)*(PROGMEM\b|=|;|,|__attribute__)")
     function = re.compile(r"^[A-Za-z][\w:<> *\"]*[ *]" + n + r"\s*\(")
     by_macro = re.compile(r"^[A-Z][A-Z0-9_]*\(\s*" + n + r"\s*,")  # e.g. STRING_DESC(product, ...)
+    struct_end = re.compile(r"^\}\s*" + n + r"\s*;")  # static struct { ... } name;
+    fn_pointer = re.compile(r"^static [\w ]+\(\s*\*\s*" + n + r"\s*\)\s*\(")  # static void (*name)(void);
     for f, lines in _definitions:
-        if any(variable.search(line) or function.search(line) or by_macro.search(line) for line in lines):
+        if any(variable.search(line) or function.search(line) or by_macro.search(line) or struct_end.search(line)
+               or fn_pointer.search(line)
+               for line in lines):
             return module_of_path(f)
     return None
 

@@ -55,6 +55,37 @@ env.Append(LINKFLAGS=["-Wl,-Map,${BUILD_DIR}/${PROGNAME}.map"])
 # Options for the LTO link only, from platformio.ini (custom_link_flags): code is generated there.
 env.Append(LINKFLAGS=env.GetProjectOption("custom_link_flags", "").split())
 
+
+# The order of the code sections in flash (platformio.ini: custom_link_order, a file of section names written by
+# tools/link_order.py): the linker's own script with those sections placed first, in that order, where it
+# places .text.* (every other section follows as before). Callers then lie within rcall/rjmp reach of their
+# targets, which --relax needs to shorten a call or jmp (docs/firmware.md).
+def _ordered_script(order_file):
+    import subprocess
+    out = subprocess.run(["avr-ld", "-m" + board.get("build.ldemulation", "avr5"), "-n", "--verbose"],
+                         check=True, capture_output=True, text=True).stdout
+    script = out.split("=" * 50)[1].split("\n", 1)[1].rsplit("\n", 1)[0]
+    names = [n.strip() for n in open(order_file).read().splitlines() if n.strip() and not n.startswith("#")]
+    listed = "".join("    *(.text.%s)\n    *(.text.%s.*)\n" % (n, n) for n in names)
+    anchor = "     *(.text.*)\n"
+    if script.count(anchor) != 1:
+        sys.stderr.write("link order: the linker's script has no single '*(.text.*)' line; order not applied\n")
+        return None
+    path = join(env.subst("$BUILD_DIR"), "link_order.ld")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as f:
+        f.write(script.replace(anchor, listed + anchor))
+    return path
+
+
+_order = env.GetProjectOption("custom_link_order", "")
+if _order:
+    _order = join(env.subst("$PROJECT_DIR"), _order)
+    env.Depends(join("$BUILD_DIR", "${PROGNAME}.elf"), _order)
+    _script = _ordered_script(_order)
+    if _script:
+        env.Append(LINKFLAGS=["-Wl,-T," + _script])
+
 if "nobuild" in COMMAND_LINE_TARGETS:
     target_elf = join("$BUILD_DIR", "${PROGNAME}.elf")
     target_hex = join("$BUILD_DIR", "${PROGNAME}.hex")
