@@ -2,7 +2,8 @@
 """`make bench`: the project's benchmarks in one table, and out/bench.json.
 
 Figures are measured here and now; ratios are taken within this one run (the machines are noisy):
-firmware size against its budget, SLAM throughput against the numpy reference, twin speed and REST round trips.
+firmware size against its budget, SLAM throughput against the numpy reference, twin speed and REST round trips,
+and what the physical world costs `crawler sim` and the demo against the ideal one.
 """
 import json
 import subprocess
@@ -49,9 +50,16 @@ def twin():
     return bench.run()
 
 
+def physics():
+    """The physical world's cost: `crawler sim` and the demo's first motions, ideal and physical (issue 13)."""
+    from isas_crawler.runs import bench
+    return bench.run()
+
+
 def main():
     table, results = [], {}
-    for name, part in (("firmware_size", firmware_size), ("slam", slam), ("laser", laser), ("twin", twin)):
+    for name, part in (("firmware_size", firmware_size), ("slam", slam), ("laser", laser), ("twin", twin),
+                       ("physics", physics)):
         print(f"bench: {name} ...", file=sys.stderr, flush=True)
         rows, results[name] = part()
         table += rows

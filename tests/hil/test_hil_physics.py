@@ -14,20 +14,31 @@ def test_twin_sonar_replies_come_from_the_same_world_as_simcrawlers(fresh_twin):
     scene = sim.load_scene(sim.default_scene_path())
     twin = fresh_twin(seed=7, physics=Physics())
     assert twin.world.sonar is not None and twin.world.physics.describe() == "physical"
+    # and a second pose, facing the bottom-left corner (a retro-reflector) with the slanted wall on one side
+    corner = (0.3, 0.3, 3.93)
     crawler = Crawler.connect(twin.url, password="arduino", timeout=20)
     try:
-        scan = crawler.scan(readings=10)
+        scans = [crawler.scan(readings=10)]
+        assert twin.rig.echo_queue()["used"] == [10, 10, 10, 10]
+        twin.world.set_pose(corner)
+        scans.append(crawler.scan(readings=10))
     finally:
         crawler.close()
-    # SimCrawler at the same pose with the same seed draws the same pings (its first scan, sensors in turn)
-    simulated = sim.SimCrawler(scene, seed=7).scan(readings=10)
-    for got, want in zip(scan, simulated):
-        assert len(got.raw) == len(want.raw) == 10
-        for g, w in zip(got.raw, want.raw):
-            assert (g is None) == (w is None), (got.raw, want.raw)
-            if g is not None:
-                assert abs(g - w) <= 0.0011, (got.raw, want.raw)  # the firmware's µs timer and whole mm
-    assert twin.rig.echo_queue()["used"] == [10, 10, 10, 10]
+    # SimCrawler at the same poses with the same seed draws the same pings (sensors in turn, pose by pose)
+    simulated = sim.SimCrawler(scene, seed=7)
+    wanted = [simulated.scan(readings=10)]
+    simulated.true_pose = corner
+    wanted.append(simulated.scan(readings=10))
+    heard = 0
+    for scan, want_scan in zip(scans, wanted):
+        for got, want in zip(scan, want_scan):
+            assert len(got.raw) == len(want.raw) == 10
+            for g, w in zip(got.raw, want.raw):
+                assert (g is None) == (w is None), (got.raw, want.raw)
+                if g is not None:
+                    heard += 1
+                    assert abs(g - w) <= 0.0011, (got.raw, want.raw)  # the firmware's µs timer and whole mm
+    assert heard > 40
 
 
 def test_the_physical_twin_walks_with_the_surfaces_bias(fresh_twin):

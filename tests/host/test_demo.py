@@ -28,7 +28,7 @@ def need_twin_parts():
 def test_demo_short_run_through_the_twin(tmp_path):
     need_twin_parts()
     out = tmp_path / "demo"
-    r = subprocess.run([CRAWLER, "demo", "--steps", "3", "--particles", "200", "--out", str(out)],
+    r = subprocess.run([CRAWLER, "demo", "--steps", "3", "--particles", "200", "--no-gyro", "--out", str(out)],
                        capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     # it says what it does, then the summary
@@ -37,6 +37,7 @@ def test_demo_short_run_through_the_twin(tmp_path):
         assert text in r.stdout, text
     m = json.loads((out / "metrics.json").read_text())
     assert m["steps"] == 3 and m["particles"] == 200 and m["target"] == "twin" and m["failure"] is None
+    assert m["gyro"] is False and 0 <= m["map_strict_accuracy"] <= m["map_accuracy"]
     assert 0 <= m["final_error_m"] <= m["max_error_m"] < 0.05
     for f in ("map.png", "routes.png", "error.png", "run.jsonl"):
         assert (out / f).stat().st_size > 1000, f
@@ -52,6 +53,7 @@ def test_demo_short_run_through_the_twin(tmp_path):
     # the commands went over REST to the firmware and came back as its replies
     assert any(r["type"] == "command" and r["line"].startswith("MOVE") for r in recs)
     assert sum(r["type"] == "scan" for r in recs) == 4
+    assert not any(r["type"] == "command" and r["line"].startswith("IMU") for r in recs)  # --no-gyro
     # and the same run for ROS and Foxglove: the map, and the run through the firmware as MCAP
     from isas_crawler.formats import mcaplog, rosmap
     assert (rosmap.read_map(out / "map.yaml").occupancy == 100).any()
@@ -61,13 +63,14 @@ def test_demo_short_run_through_the_twin(tmp_path):
 
 
 def test_demo_with_the_gyro_reads_the_firmware_sum_of_the_twin_turns(tmp_path):
-    """--gyro: after each MOVE's scan the controller reads IMU; its yaw is the firmware's sum of the twin's gyro,
-    which is the true turn through the part's errors (physics.Gyro: the offset over the gait, scale, noise)."""
+    """The gyro (the demo's default): after each MOVE's scan the controller reads IMU; its yaw is the firmware's
+    sum of the twin's gyro, the true turn through the part's errors (physics.Gyro: offset over the gait, scale,
+    noise)."""
     need_twin_parts()
     route = tmp_path / "turns.route.json"
     route.write_text(json.dumps({"name": "turns", "motions": ["turn_left", "forward", "turn_right"]}))
     out = tmp_path / "demo"
-    r = subprocess.run([CRAWLER, "demo", "--route", str(route), "--particles", "100", "--gyro", "--out", str(out)],
+    r = subprocess.run([CRAWLER, "demo", "--route", str(route), "--particles", "100", "--out", str(out)],
                        capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "with the gyro" in r.stdout and "the IMU's turn" in r.stdout

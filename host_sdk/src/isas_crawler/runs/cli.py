@@ -1,6 +1,8 @@
 """`crawler sim | replay | demo` (docs/demo.md); `register(subparsers)` adds them."""
 from __future__ import annotations
 
+import argparse
+
 import json
 import sys
 from pathlib import Path
@@ -65,9 +67,10 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=0, metavar="S")
     p.add_argument("--firmware", metavar="ELF", help="firmware ELF (default .pio/build/yun_debian/firmware.elf)")
     p.add_argument("--rig", metavar="BIN", help="hil rig binary (default build/hil/crawler-rig)")
-    p.add_argument("--gyro", action="store_true",
-                   help="FastSLAM also predicts with the IMU's turn after each MOVE (the firmware's sum of the "
-                        "twin's gyro; not the report's experiment)")
+    p.add_argument("--gyro", action=argparse.BooleanOptionalAction, default=None,
+                   help="FastSLAM also predicts with the IMU's turn after each MOVE, the firmware's sum of the "
+                        "twin's gyro less the offset read at rest (default on, as the robot has the IMU; "
+                        "--no-gyro: the sonar and the gait alone, the report's experiment)")
     add_physics_options(p, "the twin's")
     p.set_defaults(func=main_demo)
 

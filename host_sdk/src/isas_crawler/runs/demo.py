@@ -22,6 +22,9 @@ from . import headless
 
 DEFAULT_OUT = Path("out") / "demo"
 DEFAULT_SPEED = 4.0  # rig time / wall time: the ~110-motion route takes about 12 min of robot time
+# The demo predicts with the IMU's turn (Controller(gyro=True)), as the robot can: in the physical twin the
+# same recorded run gave final 2.8 / max 4.2 cm with it and 13.7 / 18.4 cm without (docs/demo.md)
+DEFAULT_GYRO = True
 
 
 def default_route_path(scene_path) -> Path:
@@ -30,7 +33,8 @@ def default_route_path(scene_path) -> Path:
 
 
 def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, steps=None, speed=DEFAULT_SPEED,
-             seed=0, firmware=None, rig=None, say=None, progress_stream=None, gyro=False, physics=None) -> dict:
+             seed=0, firmware=None, rig=None, say=None, progress_stream=None, gyro=DEFAULT_GYRO,
+             physics=None) -> dict:
     """Run the demo; returns the metrics (with the files written). Raises targets.TargetError if the twin
     cannot start. gyro: each step's prediction also gets the IMU's turn, the firmware's sum of the twin's gyro
     (Controller(gyro=True)). physics: the twin's world (physics.Physics; None: the physical one)."""
@@ -88,7 +92,7 @@ def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, 
     say("writing the figures …")
     metrics = ctl.metrics(seed=seed, target="twin", source="demo", scene=scene.name, speed=speed,
                           world=world,
-                          **headless.map_metrics(ctl.slam, scene.walls), twin_start_s=round(twin_s, 2),
+                          **headless.map_metrics(ctl.slam, scene.walls, scene.start), twin_start_s=round(twin_s, 2),
                           walk_s=round(walk_s, 2))
     paths = headless.write_outputs(out, ctl, metrics, "demo")
     paths["log"] = out / headless.RUN_LOG
@@ -108,7 +112,9 @@ def summary(metrics) -> str:
         f"demo done: {metrics['steps']} steps through the firmware in the twin, {metrics['particles']} particles"
         + (", with the gyro" if metrics.get("gyro") else ""),
         f"  position error: final {cm(metrics['final_error_m'])}, max {cm(metrics['max_error_m'])}, "
-        f"mean {cm(metrics['mean_error_m'])}" + (f"; map cells right {100 * mq:.1f} %" if mq is not None else ""),
+        f"mean {cm(metrics['mean_error_m'])}" + (f"; map cells right {100 * mq:.1f} %" if mq is not None else "")
+        + (f", strict {100 * metrics['map_strict_accuracy']:.1f} %" if metrics.get("map_strict_accuracy") is not None
+           else ""),
         f"  time: {metrics['total_s']:.0f} s (twin start {metrics['twin_start_s']:.1f} s, "
         f"walk + SLAM {metrics['walk_s']:.0f} s at twin speed ×{metrics['speed']:g})",
         f"  pictures: {f['map']}  {f['routes']}  {f['error']}",
@@ -124,7 +130,8 @@ def _physics(args):
 def main_demo(args) -> int:
     try:
         metrics = run_demo(args.out, args.scene, args.route, args.particles, args.steps, args.speed, args.seed,
-                           args.firmware, args.rig, gyro=args.gyro, physics=_physics(args))
+                           args.firmware, args.rig, gyro=DEFAULT_GYRO if args.gyro is None else args.gyro,
+                           physics=_physics(args))
     except targets.TargetError as e:
         print(f"crawler demo: {e}", file=sys.stderr)
         return 1

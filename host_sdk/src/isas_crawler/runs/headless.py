@@ -95,13 +95,17 @@ def write_outputs(out_dir, controller: Controller, metrics: dict, title="", reco
     return paths
 
 
-def map_metrics(slam: FastSLAM, walls) -> dict:
+def map_metrics(slam: FastSLAM, walls, start=None) -> dict:
     """The SLAM's map-quality figures (slam.experiment.map_quality) of the best particle's map against the scene
-    rasterised on the filter's grid; map_quality is the share of classified cells that are right."""
+    rasterised on the filter's grid; map_quality is the share of classified cells that are right. With the
+    crawler's start, also the strict figure (map_strict_accuracy: a free cell outside the free space the crawler
+    is in is wrong), as the accuracy table judges maps."""
     if not walls:
         return {"map_quality": None}
     scene = Scene("walls", [np.asarray(w, float) for w in walls])
-    m = experiment.map_quality(slam.best_map(), experiment.rasterise(scene, slam.grid))
+    truth = experiment.rasterise(scene, slam.grid)
+    inside = experiment.interior(truth, slam.grid, start) if start is not None else None
+    m = experiment.map_quality(slam.best_map(), truth, inside)
     return {"map_quality": m["map_accuracy"], **m}
 
 
@@ -141,7 +145,7 @@ def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_h
             log.close()
     metrics = ctl.metrics(seed=seed, scene=scene.name, target="sim", unknown_heading_deg=unknown_heading_deg,
                           world=crawler.physics.describe(),
-                          wall_s=round(time.monotonic() - t0, 3), **map_metrics(slam, scene.walls))
+                          wall_s=round(time.monotonic() - t0, 3), **map_metrics(slam, scene.walls, scene.start))
     if out is not None and figures:
         metrics["files"] = {k: str(v) for k, v in write_outputs(out, ctl, metrics, title).items()}
         metrics["files"]["log"] = str(Path(out) / RUN_LOG)
@@ -269,7 +273,8 @@ def replay(log_path, particles=1000, seed=0, out=None, likelihood="sonar", calib
     t0 = time.monotonic()
     walk(ctl, crawler.motions, progress)
     metrics = ctl.metrics(seed=seed, target="replay", log=str(log_path), scene=scene.name if scene else None,
-                          wall_s=round(time.monotonic() - t0, 3), **map_metrics(slam, walls))
+                          wall_s=round(time.monotonic() - t0, 3),
+                          **map_metrics(slam, walls, scene.start if scene else None))
     if out is not None:
         metrics["files"] = {k: str(v) for k, v in write_outputs(out, ctl, metrics, "replay", records).items()}
         (Path(out) / "metrics.json").write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
