@@ -91,7 +91,7 @@ def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_tw
     from isas_crawler import kinematics, limits
     from isas_crawler.motion_model import GYRO_REST_READS, GyroZero
     from isas_crawler.physics import GyroErrors
-    twin = fresh_twin(seed=8, physics=Physics())
+    twin = fresh_twin(seed=8, physics=Physics(), motion_noise=None)  # a motion's heading error too
     simulated = sim.SimCrawler(sim.load_scene(sim.default_scene_path()), seed=8)
     gyro = simulated.gyro
     assert abs(gyro.offset) > np.radians(0.3)  # this seed's part is well off zero: the sum must show it
@@ -115,5 +115,24 @@ def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_tw
             # what GyroZero's mean of zero.n reads leaves of the offset, at 4 sigma, over the summed span
             left = 4 * GyroErrors().sample_sigma / np.sqrt(zero.n) * span
             assert abs(corrected - true_turn * (1 + gyro.scale)) < np.radians(0.15) + 0.02 * abs(true_turn) + left, rows
+    finally:
+        crawler.close()
+
+
+def test_the_physical_twin_walks_as_simcrawler_for_the_same_seed(fresh_twin):
+    """Through the firmware: each MOVE's pulses walk the twin's body with the surface's bias, and once the servos
+    rest its random errors (walking.Walker.movement, heavy tails and slips) from the seed's stream, as SimCrawler
+    draws them: the same motions from the same seed end at the same true pose."""
+    twin = fresh_twin(seed=6, physics=Physics(), motion_noise=None)  # the walk's random errors on
+    simulated = sim.SimCrawler(sim.load_scene(sim.default_scene_path()), seed=6)
+    crawler = Crawler.connect(twin.url, password="arduino", timeout=30)
+    try:
+        for name in ("forward", "turn_left", "step_right"):
+            crawler.walk(name)
+            crawler.status()  # a command: the world has seen the servos rest
+            simulated.walk(name)
+            got, want = np.array(twin.world.wait_idle()), simulated.true_pose
+            assert np.hypot(*(got - want)[:2]) < 1e-3 and abs(got[2] - want[2]) < np.radians(0.05), (name, got, want)
+        assert twin.world.motions == 3  # one motion a MOVE: a gait never rests the servos halfway
     finally:
         crawler.close()

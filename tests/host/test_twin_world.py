@@ -166,7 +166,7 @@ def test_a_seed_gives_the_same_path_however_the_polls_batch_the_frames(scene):
 
 
 def test_physical_world_walks_with_the_walking_errors_and_queues_each_pings_echo(scene):
-    """The default world is the physical one: frames go through walking.Walker.frame (the surface's bias), the
+    """The default world is the physical one: frames go through the surface's bias (walking.GaitBias), the
     pings of a pose come from the acoustics, drawn as SimCrawler draws them, and go to the rig's echo queue."""
     frames = gait.commanded_trace((-60, 0, 0, 0, 100, 1), gait.rest_us(), calibration.default_calibration())
 
@@ -207,3 +207,45 @@ def test_physical_world_walks_with_the_walking_errors_and_queues_each_pings_echo
     queued_before = dict(rig.queued)
     physical.push_ranges()  # the same pose: its pings are queued once
     assert rig.queued == queued_before
+
+
+@pytest.mark.parametrize("name", ["forward", "turn_left", "step_right"])
+def test_the_physical_twin_walks_as_simcrawler_does_for_the_same_seed(scene, name):
+    """One walking model: the twin's world applies the surface's bias frame by frame and, once the servos rest,
+    the random errors of walking.Walker.movement per movement (heavy tails, slips), from the same random stream
+    as SimCrawler's: the same seed and motion end at the same true pose (to the bias's path length, < 0.2 mm)."""
+    cal = calibration.default_calibration()
+    errors = []
+    for seed in range(6):
+        simulated = sim.SimCrawler(scene, seed=seed)
+        simulated.walk(name)
+        simulated.walk(name)
+        world = World(scene, rig=None, seed=seed, physics=Physics())
+        us = gait.rest_us(cal)
+        for k in range(2):  # two motions, each ended by a poll that finds the servos at rest
+            frames = gait.commanded_trace(cal.profiles[name].move, us, cal, t0=10.0 * k)
+            world.consume(pulses_of(frames))
+            assert world.servos_moved
+            rest = [(frames[-1][0] + 0.04 + 0.02 * i, frames[-1][1]) for i in range(3)]
+            world.consume(pulses_of(rest))
+            assert not world.servos_moved
+            errors.append(world.end_motion())
+            us = frames[-1][1]
+        assert world.motions == 2
+        d = np.array(world.true_pose) - simulated.true_pose
+        assert np.hypot(*d[:2]) < 2e-4 and abs(d[2]) < 1e-9, (seed, d)
+    errors = np.array(errors)
+    assert np.all(np.abs(errors).sum(axis=1) > 0)  # every motion had its own error
+    quiet = World(scene, rig=None, seed=0, physics=Physics(), motion_noise=(0.0, 0.0))
+    quiet.consume(pulses_of(gait.commanded_trace(cal.profiles[name].move, gait.rest_us(cal), cal)))
+    assert quiet.end_motion() is None and quiet.motions == 0  # motion_noise (0, 0): the bias alone
+
+
+def test_a_motion_is_matched_to_its_profile_and_count():
+    from isas_crawler.twin.world import nearest_profile
+    cal = calibration.default_calibration()
+    for name, profile in cal.profiles.items():
+        for n in (1, 2, 3):
+            got, k = nearest_profile(cal, n * np.asarray(profile.mean) * 1.1)  # a biased step still matches
+            assert got is profile and k == n, (name, n)
+    assert nearest_profile(cal, (0.004, 0.0, 0.0))[1] == 0  # a start-up nudge is not a movement

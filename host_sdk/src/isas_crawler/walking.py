@@ -113,23 +113,5 @@ class Walker:
             self.slips += 1
         return step
 
-    def frame(self, nominal, k_trans, k_rot, slip_per_m=None) -> np.ndarray:
-        """One servo frame's body step (the twin's world): the bias, a random walk whose variance grows with the
-        distance and angle (heavy-tailed innovations), and slips at a rate per metre walked."""
-        e = self.errors
-        step = self.bias.apply(nominal)
-        dist = math.hypot(step[0], step[1])
-        sig = np.array([math.sqrt(k_trans * dist), math.sqrt(k_trans * dist), math.sqrt(k_rot * abs(step[2]))])
-        z = self.rng.standard_t(e.tail_dof, 3) * math.sqrt((e.tail_dof - 2) / e.tail_dof) if e.tails \
-            else self.rng.standard_normal(3)
-        step = step + sig * z
-        rate = e.p_slip / 0.03 if slip_per_m is None else slip_per_m  # a slip per 3 cm step at p_slip
-        if e.slips and dist > 0 and self.rng.random() < rate * dist:
-            keep = self.rng.uniform(*e.slip_keep)
-            step[:2] *= keep
-            step[2] += e.slip_yaw * self.rng.standard_normal()
-            self.slips += 1
-        return step
-
 
 __all__ = ["WalkingErrors", "GaitBias", "Walker", "surface_seed", "EFFECTS"]

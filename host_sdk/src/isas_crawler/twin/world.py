@@ -5,7 +5,9 @@ Motion comes from what the pins did (architecture.md): the servo pulses the rig 
 true pose, plus seeded random-walk noise drawn per frame, so a seed gives the same path however the polls fell.
 Whenever the pose changes, the four ranges for it (the SDK's cone casting, sim.cast_cone) go to the rig. Pulses
 flagged unpowered (fault servo_unpowered) move no leg. The physical world (physics.Physics, the default; see
-World) instead queues each ping's echo in the rig from the HC-SR04 acoustics and walks with the walking errors.
+World) instead queues each ping's echo in the rig from the HC-SR04 acoustics and walks with SimCrawler's walking
+errors: the surface's bias frame by frame, and once a motion ends (the servos at rest) the random part of
+walking.Walker.movement for each of its movements, as SimCrawler draws it.
 The IMU sees what a level body would: gravity on +z, and on the gyro's z axis the body's rotation. The world
 knows a rotation only once it has consumed the frames that made it, a poll after the fact, so it hands each poll's
 rotation to the rig as a segment of z rate (rig `gyro GZ US`) that lasts as long as those frames did and whose
@@ -97,6 +99,26 @@ def imu_raw(yaw_rate=0.0, temp_c=IMU_TEMP_C):
     return (0, 0, IMU_LSB_PER_G, 0, 0, int(gz), int(round((temp_c - 36.53) * 340)))
 
 
+PROFILE_RAD_M = 0.1  # m per rad: how a motion's heading change weighs against its translation (nearest_profile)
+
+
+def nearest_profile(calibration, nominal):
+    """(profile, n): the calibration's motion profile nearest a motion's nominal body step, and how many of its
+    movements the motion is (a MOVE with count n; 0: less than half of one, not a gait, e.g. the start-up's
+    servos going to their centres or a SERVO command, which SimCrawler moves without walking errors too),
+    judged with headings weighed PROFILE_RAD_M metres per rad."""
+    w = np.array([1.0, 1.0, PROFILE_RAD_M])
+    v = np.asarray(nominal, dtype=float) * w
+    best = None
+    for profile in calibration.profiles.values():
+        m = np.asarray(profile.mean, dtype=float) * w
+        n = max(0, int(round(float(v @ m) / float(m @ m)))) if float(m @ m) > 0 else 0
+        miss = float(np.linalg.norm(v / max(n, 1) - m))
+        if best is None or miss < best[0]:
+            best = (miss, profile, n)
+    return best[1], best[2]
+
+
 class FrameBuilder:
     """Servo frames (t_s, [us0..us3]) from decoded pulses: a frame closes when a servo pulses again (the firmware
     refreshes all four every SERVO_FRAME_US). State carries over between calls, so a frame split across two polls
@@ -140,8 +162,11 @@ class World:
     the body rests at, the world draws PINGS_QUEUED pings per sensor from the HC-SR04 acoustics
     (physics.WorldSonar, sensors 0-3 in turn, as a scan asks for them) and queues them in the rig (`echoes`, one
     per ping: noise, ghosts, crosstalk and dropouts included; rig.md), the static range (the first echo) behind
-    them. Its walk: each frame's body step goes through the walking errors (walking.Walker.frame: the surface's
-    bias, heavy-tailed random walk, slips). Physics.ideal(): the cone cast and the Gaussian random walk of before.
+    them. Its walk: each frame's body step goes through the surface's bias (walking.GaitBias), and when a motion
+    ends (end_motion: a poll or a command finds the servos at rest) its random errors are drawn as SimCrawler
+    draws them, per movement (walking.Walker.movement: heavy-tailed noise shaped by the nearest calibration
+    profile's covariance, slips), motion_noise (0, 0) turning them off. Physics.ideal(): the cone cast and the
+    Gaussian random walk of before (motion_noise, frame by frame).
     """
 
     def __init__(self, scene, rig, seed=0, calibration=None, motion_noise=DEFAULT_MOTION_NOISE, poll_s=POLL_S,
@@ -170,6 +195,8 @@ class World:
         self._since_us = None
         self._builder = FrameBuilder()
         self._last_frame = None
+        self._motion = None                    # the motion walking now (physical world): its start pose, nominal
+        self.motions = 0                       # motions ended (the physical world's errors drawn for each)
         self._imu = None                       # raw IMU values last given to the rig
         self.imu_held = False                  # True while values set by hold_imu() stand
         if gyro_noise is None:
@@ -188,6 +215,7 @@ class World:
         self._stop = threading.Event()
         self._thread = None
         self.errors = []
+        self.servos_moved = False              # whether the last consume() saw a servo change its pulse
 
     # --- pose and ranges
     @property
@@ -240,6 +268,7 @@ class World:
     def consume(self, pulses):
         """Move the true pose by decoded pulses (in any order, later than those before); the body step."""
         self.turned, self.turn_span_s = 0.0, 0.0
+        self.servos_moved = False
         frames = self._builder.add(pulses)
         if self._last_frame is not None:
             frames.insert(0, self._last_frame)
@@ -248,6 +277,7 @@ class World:
         self._last_frame = frames[-1]
         if len(frames) < 2:
             return (0.0, 0.0, 0.0)
+        self.servos_moved = any(f[1] != frames[0][1] for f in frames[1:])
         steps = kinematics.gait_increments(frames, self.calibration)
         dx, dy, dth = kinematics.compose_steps(steps)
         span_s = frames[-1][0] - frames[0][0]
@@ -256,9 +286,13 @@ class World:
             return (0.0, 0.0, 0.0)
         k_trans, k_rot = self.motion_noise
         with self._lock:
+            if self.walker is not None and self._motion is None and self.servos_moved:
+                self._motion = (self._pose.copy(), np.zeros(3))
             for step in steps:  # frame by frame: the same draws however the polls batched the frames
-                if self.walker is not None:  # the physical world's walk (walking.py)
-                    noisy = self.walker.frame(step, k_trans, k_rot)
+                if self.walker is not None:  # the physical world: the surface's bias per frame; the rest at the end
+                    noisy = self.walker.bias.apply(step)
+                    if self._motion is not None:
+                        self._motion[1][:] += step
                 else:
                     dist = math.hypot(step[0], step[1])
                     noisy = step + self.rng.standard_normal(3) * np.array(
@@ -268,6 +302,39 @@ class World:
                 self.turned += float(noisy[2])  # a wall stops the translation only: the body turns in full
             self.route.append(self.true_pose)
         return (dx, dy, dth)
+
+    def end_motion(self):
+        """The physical world's walking errors of the motion that just ended (the servos came to rest): the
+        random part of walking.Walker.movement, drawn once per movement as SimCrawler draws it — heavy-tailed
+        noise shaped by the covariance of the calibration profile nearest the motion's nominal step, and slips —
+        and applied at its end, in the frame of the pose it started from, walls stopping the body. A motion of
+        several movements (MOVE with count n) gets n draws, n from its nominal step against the profile's."""
+        if self._motion is None:
+            return None
+        start, nominal = self._motion
+        self._motion = None
+        if self.motion_noise == (0.0, 0.0) or not np.any(nominal):
+            return None
+        profile, n = nearest_profile(self.calibration, nominal)
+        if n == 0:
+            return None
+        cov = motion_model.cov_sqrt(profile.cov)
+        each = nominal / n
+        biased = self.walker.bias.apply(each)
+        error = np.zeros(3)
+        for _ in range(n):
+            error += self.walker.movement(each, cov) - biased
+        c, s_ = math.cos(start[2]), math.sin(start[2])
+        world = np.array([c * error[0] - s_ * error[1], s_ * error[0] + c * error[1]])
+        cc, sc = math.cos(self._pose[2]), math.sin(self._pose[2])
+        body = np.array([cc * world[0] + sc * world[1], -sc * world[0] + cc * world[1], error[2]])
+        with self._lock:
+            self._pose, hit = self._sim.move_with_contact(self._segments, self._pose, body, self.body_radius)
+            self.contacts += hit
+            self.turned += float(error[2])
+            self.route.append(self.true_pose)
+        self.motions += 1
+        return error
 
     def step(self, poll=False):
         """Read the pulses since the last call from the rig, move by them, push the new ranges; the body step.
@@ -287,6 +354,10 @@ class World:
         elif self._since_us is None:
             self._since_us = trace.now_us
         moved = self.consume(trace.pulses)
+        if self.walker is not None and self._motion is not None and not self.servos_moved:
+            error = self.end_motion()            # the servos came to rest: the motion's random errors
+            if error is not None:
+                moved = tuple(float(v) for v in error)
         if self.sonar is None:
             if moved != (0.0, 0.0, 0.0):
                 self.push_ranges()
