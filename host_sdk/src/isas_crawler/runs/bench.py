@@ -11,7 +11,6 @@ step (the twin's start-up left out). The worlds alternate, so a change in the ma
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -75,13 +74,9 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=3, help="crawler sim runs per world")
     parser.add_argument("--demo-steps", type=int, default=DEMO_STEPS, help="demo motions per world (0: no demo)")
     args = parser.parse_args(argv)
+    from ..twin.bench import print_results
     rows, results = run(args.particles, args.repeats, args.demo_steps, demo=args.demo_steps > 0)
-    if args.json:
-        print(json.dumps(results, indent=2))
-    else:
-        width = max(len(r[0]) for r in rows)
-        for name, value, ref in rows:
-            print(f"{name:{width}s}  {value:>14s}  {ref}")
+    print_results(rows, results, args.json)
     return 0
 
 

@@ -70,13 +70,18 @@ def main(argv=None):
     parser.add_argument("--seconds", type=float, default=3.0, help="wall time per speed measurement")
     args = parser.parse_args(argv)
     rows, results = run(Path(args.firmware) if args.firmware else None, args.seconds)
-    if args.json:
+    print_results(rows, results, args.json)
+    return 0
+
+
+def print_results(rows, results, as_json=False):
+    """A benchmark's results: one JSON object, or its rows (name, value, reference) as a table."""
+    if as_json:
         print(json.dumps(results, indent=2))
     else:
         width = max(len(r[0]) for r in rows)
         for name, value, ref in rows:
             print(f"{name:{width}s}  {value:>14s}  {ref}")
-    return 0
 
 
 if __name__ == "__main__":
