@@ -78,11 +78,13 @@ void servo_hold(void) {
 }
 
 void servo_frame(void) {
+  // NOTE: the step as one signed difference, clamped (positions and targets lie within 500..2500 us).
   for (uint8_t i = 0; i < SERVO_COUNT; i++) {
-    uint16_t p = servo_pos[i], t = servo_target[i];
-    if (p < t) p = (t - p > SERVO_MAX_SPEED_US_PER_FRAME) ? (uint16_t)(p + SERVO_MAX_SPEED_US_PER_FRAME) : t;
-    else if (p > t) p = (p - t > SERVO_MAX_SPEED_US_PER_FRAME) ? (uint16_t)(p - SERVO_MAX_SPEED_US_PER_FRAME) : t;
-    servo_pos[i] = p;
+    uint16_t p = servo_pos[i];
+    int16_t d = (int16_t)(servo_target[i] - p);
+    if (d > SERVO_MAX_SPEED_US_PER_FRAME) d = SERVO_MAX_SPEED_US_PER_FRAME;
+    else if (d < -SERVO_MAX_SPEED_US_PER_FRAME) d = -SERVO_MAX_SPEED_US_PER_FRAME;
+    servo_pos[i] = (uint16_t)(p + d);
   }
 }
 
