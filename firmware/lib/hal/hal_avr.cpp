@@ -77,10 +77,41 @@ void hal_init(void) {
   wdt_arm();
 }
 
-// NOTE: 2000 ticks apart and absolute, so a late ISR (servo spin, USB) never loses time.
-ISR(TIMER1_COMPB_vect) {
-  OCR1B = (uint16_t)(OCR1B + MS_TICKS);
-  ms_count = ms_count + 1;
+// NOTE: 2000 ticks apart and absolute, so a late ISR (servo spin, USB) never loses time. In assembly: OCR1B +=
+// MS_TICKS (the low byte read first, the high byte written first, as the 16-bit registers want), then the 32-bit
+// count + 1 byte by byte (subi/sbci 0xFF add the carry on), with two registers saved instead of nine (-20 B).
+ISR(TIMER1_COMPB_vect, ISR_NAKED) {
+  asm volatile(
+      "push r24\n\t"
+      "in r24, __SREG__\n\t"
+      "push r24\n\t"
+      "push r25\n\t"
+      "lds r24, %[ocr_l]\n\t"
+      "lds r25, %[ocr_h]\n\t"
+      "subi r24, lo8(-(%[step]))\n\t"
+      "sbci r25, hi8(-(%[step]))\n\t"
+      "sts %[ocr_h], r25\n\t"
+      "sts %[ocr_l], r24\n\t"
+      "lds r24, %[ms]\n\t"
+      "subi r24, 0xFF\n\t"
+      "sts %[ms], r24\n\t"
+      "lds r24, %[ms]+1\n\t"
+      "sbci r24, 0xFF\n\t"
+      "sts %[ms]+1, r24\n\t"
+      "lds r24, %[ms]+2\n\t"
+      "sbci r24, 0xFF\n\t"
+      "sts %[ms]+2, r24\n\t"
+      "lds r24, %[ms]+3\n\t"
+      "sbci r24, 0xFF\n\t"
+      "sts %[ms]+3, r24\n\t"
+      "pop r25\n\t"
+      "pop r24\n\t"
+      "out __SREG__, r24\n\t"
+      "pop r24\n\t"
+      "reti\n\t"
+      :
+      : [ocr_l] "n"(_SFR_MEM_ADDR(OCR1BL)), [ocr_h] "n"(_SFR_MEM_ADDR(OCR1BH)), [step] "n"(MS_TICKS),
+        [ms] "i"(&ms_count));
 }
 
 uint32_t hal_millis(void) {
