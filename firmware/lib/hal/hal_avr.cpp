@@ -183,13 +183,39 @@ bool hal_capture_get(uint16_t *ticks) {
 static volatile uint8_t uart_rx[UART_RX_SIZE];
 static volatile uint8_t uart_head, uart_tail;
 
-ISR(USART1_RX_vect) {
-  uint8_t b = UDR1;  // NOTE: framing errors are left to the packet CRC
-  uint8_t next = (uint8_t)((uart_head + 1) & (UART_RX_SIZE - 1));
-  if (next != uart_tail) {
-    uart_rx[uart_head] = b;
-    uart_head = next;
-  }
+// In assembly: the byte read first (that clears RXC1), kept unless the ring is full; four registers saved
+// instead of seven (-14 B).
+static_assert(UART_RX_SIZE == 128, "hal_avr: the RX ISR wraps the ring index with andi 0x7F");
+ISR(USART1_RX_vect, ISR_NAKED) {
+  asm volatile(
+      "push r24\n\t"
+      "in r24, __SREG__\n\t"
+      "push r24\n\t"
+      "push r25\n\t"
+      "push r30\n\t"
+      "push r31\n\t"
+      "lds r25, %[udr]\n\t"
+      "lds r30, %[head]\n\t"
+      "mov r24, r30\n\t"
+      "subi r24, 0xFF\n\t"
+      "andi r24, 0x7F\n\t"
+      "lds r31, %[tail]\n\t"
+      "cp r24, r31\n\t"
+      "breq 1f\n\t"
+      "ldi r31, 0\n\t"
+      "subi r30, lo8(-(%[ring]))\n\t"
+      "sbci r31, hi8(-(%[ring]))\n\t"
+      "st Z, r25\n\t"
+      "sts %[head], r24\n\t"
+      "1: pop r31\n\t"
+      "pop r30\n\t"
+      "pop r25\n\t"
+      "pop r24\n\t"
+      "out __SREG__, r24\n\t"
+      "pop r24\n\t"
+      "reti\n\t"
+      :
+      : [udr] "n"(_SFR_MEM_ADDR(UDR1)), [head] "i"(&uart_head), [tail] "i"(&uart_tail), [ring] "i"(uart_rx));
 }
 
 void hal_uart_begin(uint32_t baud) {
