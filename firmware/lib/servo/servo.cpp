@@ -9,8 +9,9 @@ static const uint16_t servo_limits[SERVO_COUNT][2] PROGMEM = {
     {SERVO1_MIN_US, SERVO1_MAX_US},
     {SERVO2_MIN_US, SERVO2_MAX_US},
     {SERVO3_MIN_US, SERVO3_MAX_US}};
-static const int16_t servo_trim[SERVO_COUNT] PROGMEM = {SERVO0_TRIM_US, SERVO1_TRIM_US, SERVO2_TRIM_US,
-                                                       SERVO3_TRIM_US};
+// The trimmed centre of each servo: (min + max) / 2 + trim, worked out by the compiler.
+#define CENTRE(n) (uint16_t)((SERVO##n##_MIN_US + SERVO##n##_MAX_US) / 2 + SERVO##n##_TRIM_US)
+static const uint16_t servo_centre[SERVO_COUNT] PROGMEM = {CENTRE(0), CENTRE(1), CENTRE(2), CENTRE(3)};
 static const int8_t servo_dir[SERVO_COUNT] PROGMEM = {SERVO0_DIR, SERVO1_DIR, SERVO2_DIR, SERVO3_DIR};
 
 // Shared with the ISR: 16-bit values, read and written in atomic blocks from the main loop.
@@ -19,9 +20,7 @@ static volatile uint16_t servo_target[SERVO_COUNT];
 
 uint16_t servo_min_us(uint8_t i) { return pgm_read_word(&servo_limits[i][0]); }
 uint16_t servo_max_us(uint8_t i) { return pgm_read_word(&servo_limits[i][1]); }
-uint16_t servo_centre_us(uint8_t i) {
-  return (uint16_t)((servo_min_us(i) + servo_max_us(i)) / 2 + (int16_t)pgm_read_word(&servo_trim[i]));
-}
+uint16_t servo_centre_us(uint8_t i) { return pgm_read_word(&servo_centre[i]); }
 
 // Rounded x / 100 for x <= 250000 by multiply and shift (no division on the AVR).
 static uint16_t div100(uint32_t x) { return (uint16_t)(((x + 50) * 10486UL) >> 20); }
