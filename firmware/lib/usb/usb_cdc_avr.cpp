@@ -120,6 +120,13 @@ static bool ep0_status(void) {
   return true;
 }
 
+// UECFG0X, UECFG1X of endpoints 1-3 (SET_CONFIGURATION 1).
+static_assert(EP_ACM == 1 && EP_RX == 2 && EP_TX == 3, "usb: ep_config is indexed by endpoint - 1");
+static const uint8_t ep_config[3][2] PROGMEM = {
+    {_BV(EPTYPE1) | _BV(EPTYPE0) | _BV(EPDIR), CFG1_16},  // 1: interrupt IN
+    {_BV(EPTYPE1), CFG1_64},                               // 2: bulk OUT
+    {_BV(EPTYPE1) | _BV(EPDIR), CFG1_64}};                 // 3: bulk IN
+
 static void configure(uint8_t ep, uint8_t cfg0, uint8_t cfg1) {
   UENUM = ep;
   UECONX = _BV(EPEN);
@@ -207,9 +214,8 @@ static bool __attribute__((noinline)) ep0_setup(void) {
         if (s.value_lo > 1) return false;
         configured = false;
         if (s.value_lo) {
-          configure(EP_ACM, _BV(EPTYPE1) | _BV(EPTYPE0) | _BV(EPDIR), CFG1_16);
-          configure(EP_RX, _BV(EPTYPE1), CFG1_64);
-          configure(EP_TX, _BV(EPTYPE1) | _BV(EPDIR), CFG1_64);
+          for (uint8_t ep = EP_ACM; ep <= EP_TX; ep++)
+            configure(ep, pgm_read_byte(&ep_config[ep - 1][0]), pgm_read_byte(&ep_config[ep - 1][1]));
           UERST = 0x7E;             // reset the FIFOs of endpoints 1-6
           UERST = 0;
           UENUM = 0;
