@@ -1,5 +1,6 @@
 // gait: see gait.h and docs/protocol.md ("The gait").
 #include "gait.h"
+#include <stddef.h>
 #include "hal.h"
 #include "servo.h"
 
@@ -13,8 +14,13 @@ static struct {
 } g_;
 
 // Targets per step and servo (big foot, height, front, back) in half-percent (0..200 = 0..100 %),
-// or one of the codes below for the MOVE's own values; KEEP leaves a servo alone.
-enum { KEEP = 255, LO = 254, HI = 253, BIG = 252, FRONT = 251, BACK = 250 };
+// or one of the codes below for the MOVE's own values; KEEP leaves a servo alone. NOTE: a code is FIELD + the
+// index of its field in GaitMove: the three feet (100 + m/2 % in half-percent) come before the two heights (2 h).
+enum { FIELD = 250, BIG = FIELD, FRONT, BACK, LO, HI, KEEP };
+static_assert(offsetof(GaitMove, big_foot) == BIG - FIELD && offsetof(GaitMove, front_foot) == FRONT - FIELD &&
+                  offsetof(GaitMove, back_foot) == BACK - FIELD && offsetof(GaitMove, min_height) == LO - FIELD &&
+                  offsetof(GaitMove, max_height) == HI - FIELD,
+              "gait: the step codes follow GaitMove's fields");
 static const uint8_t steps[GAIT_STEPS][4] PROGMEM = {
     {KEEP, 0, KEEP, KEEP},     // 0: the big foot carries the body
     {KEEP, KEEP, 100, 100},    // 1: small feet (in the air) to 50 %
@@ -32,11 +38,10 @@ static void apply(uint8_t step) {
   for (uint8_t i = 0; i < 4; i++) {
     uint8_t v = pgm_read_byte(&steps[step][i]);
     if (v == KEEP) continue;
-    if (v == LO) v = (uint8_t)(2 * g->move.min_height);
-    else if (v == HI) v = (uint8_t)(2 * g->move.max_height);
-    else if (v == BIG) v = (uint8_t)(100 + g->move.big_foot);
-    else if (v == FRONT) v = (uint8_t)(100 + g->move.front_foot);
-    else if (v == BACK) v = (uint8_t)(100 + g->move.back_foot);
+    if (v >= FIELD) {
+      uint8_t f = (uint8_t)(v - FIELD), x = ((const uint8_t *)&g->move)[f];
+      v = f < LO - FIELD ? (uint8_t)(100 + (int8_t)x) : (uint8_t)(2 * x);
+    }
     servo_set_target(i, servo_half_pct_to_us(i, v));
   }
 }

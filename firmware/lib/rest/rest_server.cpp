@@ -29,7 +29,8 @@ void rest_init(ExecFn exec, DeferredFn done) {
 
 bool rest_listening(void) { return listening && bridge_up(); }
 
-static void drop_clients(void) {
+// NOTE: out of line: inlined by LTO it made the firmware larger (a noinline sweep, docs/firmware.md).
+static __attribute__((noinline)) void drop_clients(void) {
   listening = false;
   client = NO_CLIENT;
   move_client = NO_CLIENT;
