@@ -13,9 +13,13 @@ static const char words[] PROGMEM =
 // NOTE: the reset causes in the order they win (reset_word), "unknown" after them.
 enum { W_FALSE, W_TRUE, W_IDLE, W_MOVING, W_WATCHDOG, W_BROWNOUT, W_JTAG, W_USB, W_EXTERNAL, W_POWER, W_UNKNOWN,
        WORD_ERRORS };
-#define X_HTTP(code, NAME, name, http) http,
-static const uint16_t error_status[] PROGMEM = {ERROR_TABLE(X_HTTP)};
+// HTTP status of each error, less 400 (every one is a 4xx: one byte each).
+#define X_HTTP(code, NAME, name, http) http - 400,
+static const uint8_t error_status[] PROGMEM = {ERROR_TABLE(X_HTTP)};
 #undef X_HTTP
+#define X_CHECK(code, NAME, name, http) static_assert(http >= 400 && http < 500, "errors.csv: a 4xx status");
+ERROR_TABLE(X_CHECK)
+#undef X_CHECK
 
 static const char *word(uint8_t n) {
   const char *p = words;
@@ -140,7 +144,7 @@ const char *error_name(uint8_t code, char *out, uint8_t cap) {
 
 uint16_t error_http(uint8_t code) {
   if (code < 1 || code > ERROR_COUNT) return 400;
-  return pgm_read_word(&error_status[code - 1]);
+  return (uint16_t)(400 + pgm_read_byte(&error_status[code - 1]));
 }
 
 // The small records of the replies below. NOTE: static, so that those functions need no stack frame (about
