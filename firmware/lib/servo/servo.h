@@ -27,10 +27,12 @@ uint16_t servo_half_pct_to_us(uint8_t i, uint8_t half_pct);
 
 // What the ISR really sends (servo_isr_avr.cpp, its edge code is assembly): every edge lands 0..7 CPU
 // cycles after its Timer1 tick (an 8-cycle spin loop on an 8-cycle tick), and in one ISR the rising
-// store comes 5 cycles after the falling one, so a pulse of n ticks lasts n * 8 cycles - 12 .. + 2.
+// store comes 7 cycles after the falling one, so a pulse of n ticks lasts n * 8 cycles - 14 .. + 0: never
+// longer than its ticks, whatever the main loop's instructions do to the ISR's entry (with 5 cycles it was
+// -12 .. +2, and a change of the main loop could move a 1500 us pulse to 1500.06 us).
 #define SERVO_CYCLES_PER_TICK 8      // F_CPU / Timer1 prescaler (16 MHz / 8)
-#define SERVO_PULSE_SHORT_CYCLES 12  // worst case below the nominal width
-#define SERVO_PULSE_LONG_CYCLES 2    // worst case above it
+#define SERVO_PULSE_SHORT_CYCLES 14  // worst case below the nominal width
+#define SERVO_PULSE_LONG_CYCLES 0    // worst case above it
 // Timer1 ticks for a pulse of us: 2 * us, kept inside the servo's limits by that worst case, so no
 // pulse ever measures outside MIN_US..MAX_US (the rig once saw 2001 us on a 2000 us limit).
 uint16_t servo_pulse_ticks(uint8_t i, uint16_t us);

@@ -55,7 +55,7 @@ ISR(TIMER1_COMPA_vect) {
   volatile uint8_t *set = (volatile uint8_t *)(uint16_t)io.e.set_port;
   // NOTE: in assembly so the timing in servo.h holds whatever the compiler does: the spin loop takes
   // 8 cycles, one Timer1 tick, so the edge lands 0..7 cycles after its tick, and the rising store
-  // comes 5 cycles after the falling one (ld 2, and/or 1, st 2).
+  // comes 7 cycles after the falling one (rjmp 2, ld 2, or 1, st 2): a pulse is at most its ticks (servo.h).
   uint16_t t;
   asm volatile(
       "1: lds %A[t], %[tcnt_l]\n\t"
@@ -66,6 +66,7 @@ ISR(TIMER1_COMPA_vect) {
       "ld __tmp_reg__, %a[clr]\n\t"
       "and __tmp_reg__, %[clr_mask]\n\t"
       "st %a[clr], __tmp_reg__\n\t"
+      "rjmp .+0\n\t"
       "ld __tmp_reg__, %a[set]\n\t"
       "or __tmp_reg__, %[set_mask]\n\t"
       "st %a[set], __tmp_reg__\n\t"

@@ -111,8 +111,9 @@ TEST(ServoMap, PulsesStayInsideTheLimitsWhateverTheEdgeTiming) {
         EXPECT_EQ(servo_pulse_ticks(i, us), 2 * us);
       }
     }
-    // The limits themselves: at most one tick (0.5 us) inside at the top, two at the bottom.
-    EXPECT_EQ(servo_pulse_ticks(i, servo_max_us(i)), 2 * servo_max_us(i) - 1);
+    // The limits themselves: the top one exactly (a pulse is never longer than its ticks), two ticks (1 us)
+    // inside at the bottom (a pulse may be up to 14 cycles short).
+    EXPECT_EQ(servo_pulse_ticks(i, servo_max_us(i)), 2 * servo_max_us(i));
     EXPECT_EQ(servo_pulse_ticks(i, servo_min_us(i)), 2 * servo_min_us(i) + 2);
   }
 }
