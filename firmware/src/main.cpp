@@ -18,10 +18,10 @@ static bool serial1_console;
 
 // NOTE: CDC drops the bytes at once when no host has opened the port; a host that opened it and does
 // not read costs one USB_TX_TIMEOUT_MS, so the watchdog is petted per chunk.
-static_assert(CONSOLE_CHUNK < 64, "usb_cdc_write sends no zero-length packet after a full one (usb_cdc.h)");
-static void usb_write(const uint8_t *b, uint16_t n) {
+static_assert(CONSOLE_CHUNK < 64, "usb_cdc_write sends one packet of at most 63 bytes (usb_cdc.h)");
+static void usb_write(const uint8_t *b, uint16_t n) {  // n <= CONSOLE_CHUNK: the console's chunks
   hal_wdt_pet();
-  usb_cdc_write(b, n);
+  usb_cdc_write(b, (uint8_t)n);
 }
 
 // The REST server's DeferredFn: a MOVE it started has ended.

@@ -9,9 +9,9 @@
 
 void usb_cdc_init(void);               // PLL, USB clock, attach; interrupts then do enumeration
 int16_t usb_cdc_read(void);            // next byte from the host, -1 when none
-// Sends n bytes as one or more packets; drops them while no host has the port open (DTR or RTS
-// set), and after a send that timed out until the host reads again, so a host that does not
-// read costs one timeout, not one per reply.
-// NOTE: no zero-length packet follows a full one, so keep n below 64 (the console writes 32-byte chunks):
+// Sends n bytes (1..EP size - 1 = 63) as one packet; drops them while no host has the port open (DTR or RTS
+// set), and after a send that timed out until the host reads again, so a host that does not read costs one
+// timeout, not one per reply.
+// NOTE: below 64, so no zero-length packet has to follow a full one (the console writes 32-byte chunks):
 // Linux's cdc-acm reads 128 bytes at a time and would hold a reply that ends in a full packet.
-void usb_cdc_write(const uint8_t *buf, uint16_t n);
+void usb_cdc_write(const uint8_t *buf, uint8_t n);

@@ -285,30 +285,21 @@ int16_t usb_cdc_read(void) {
   return c;
 }
 
-void usb_cdc_write(const uint8_t *buf, uint16_t n) {
-  if (!configured || !line_state) return;  // no host has the port open: CDC drops the output
+void usb_cdc_write(const uint8_t *buf, uint8_t n) {
+  if (!n || !configured || !line_state) return;  // no host has the port open: CDC drops the output
   UENUM = EP_TX;
-  uint8_t in_bank = 0;
-  while (n) {
-    if (!in_bank) {
-      if (!(UEINTX & _BV(TXINI))) {  // the last packet is not taken yet
-        if (tx_stalled) return;
-        uint16_t start = (uint16_t)hal_millis();
-        while (!(UEINTX & _BV(TXINI))) {
-          if ((uint16_t)((uint16_t)hal_millis() - start) >= USB_TX_TIMEOUT_MS || !configured) {
-            tx_stalled = true;
-            return;
-          }
-        }
+  if (!(UEINTX & _BV(TXINI))) {  // the last packet is not taken yet
+    if (tx_stalled) return;
+    uint16_t start = (uint16_t)hal_millis();
+    while (!(UEINTX & _BV(TXINI))) {
+      if ((uint16_t)((uint16_t)hal_millis() - start) >= USB_TX_TIMEOUT_MS || !configured) {
+        tx_stalled = true;
+        return;
       }
-      tx_stalled = false;
-    }
-    UEDATX = *buf++;
-    n--;
-    if (++in_bank == EP_DATA_SIZE || !n) {
-      UEINTX = (uint8_t) ~(_BV(TXINI) | _BV(FIFOCON));  // send the packet
-      in_bank = 0;
     }
   }
+  tx_stalled = false;
+  while (n--) UEDATX = *buf++;
+  UEINTX = (uint8_t) ~(_BV(TXINI) | _BV(FIFOCON));  // send the packet
 }
 #endif  // __AVR__
