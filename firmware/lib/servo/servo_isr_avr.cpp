@@ -9,9 +9,12 @@
 #include "servo.h"
 
 extern volatile uint16_t servo_pos[SERVO_COUNT];
-static uint8_t phase;        // next edge: 0 = rise of servo 0 .. 4 = fall of servo 3
-static uint16_t edge;        // tick of the next edge
-static uint16_t frame_start; // tick of the current frame's first edge
+// The pulse train's state, one struct (its fields are reached from one address: less flash).
+static struct {
+  uint16_t edge;         // tick of the next edge
+  uint16_t frame_start;  // tick of the current frame's first edge
+  uint8_t phase;         // next edge: 0 = rise of servo 0 .. 4 = fall of servo 3
+} st;
 
 #define LEAD_TICKS (SERVO_ISR_LEAD_US * HAL_TICKS_PER_US)
 
@@ -21,9 +24,9 @@ void servo_isr_start(void) {
   HAL_CLR(SERVO2_PIN); HAL_OUTPUT(SERVO2_PIN);
   HAL_CLR(SERVO3_PIN); HAL_OUTPUT(SERVO3_PIN);
   HAL_ATOMIC {
-    phase = 0;
-    frame_start = edge = (uint16_t)(TCNT1 + 200);
-    OCR1A = (uint16_t)(edge - LEAD_TICKS);
+    st.phase = 0;
+    st.frame_start = st.edge = (uint16_t)(TCNT1 + 200);
+    OCR1A = (uint16_t)(st.edge - LEAD_TICKS);
     TIFR1 = _BV(OCF1A);
     TIMSK1 |= _BV(OCIE1A);
   }
@@ -45,7 +48,9 @@ static const EdgeIo edge_io[SERVO_COUNT + 1] PROGMEM = {
     {HAL_PORT_ADDR(SERVO3_PIN), (uint8_t)~HAL_MASK_OF(SERVO3_PIN), HAL_PORT_ADDR(SERVO3_PIN), 0}};
 
 ISR(TIMER1_COMPA_vect) {
-  const uint16_t at = edge;
+  auto *g = &st;
+  const uint16_t at = g->edge;
+  const uint8_t phase = g->phase;
   union {
     uint32_t raw;
     EdgeIo e;
@@ -74,15 +79,16 @@ ISR(TIMER1_COMPA_vect) {
       : [at] "r"(at), [clr] "e"(clr), [set] "e"(set), [clr_mask] "r"(io.e.clr_mask),
         [set_mask] "r"(io.e.set_mask), [tcnt_l] "n"(_SFR_MEM_ADDR(TCNT1L)), [tcnt_h] "n"(_SFR_MEM_ADDR(TCNT1H))
       : "memory");
+  uint16_t next;
   if (phase < SERVO_COUNT) {
-    edge = (uint16_t)(at + servo_pulse_ticks(phase, servo_pos[phase]));
-    phase++;
+    next = (uint16_t)(at + servo_pulse_ticks(phase, servo_pos[phase]));
+    g->phase = (uint8_t)(phase + 1);
   } else {
     servo_frame();  // NOTE: in the idle gap, after the last pulse: widths never change mid-pulse
-    frame_start = (uint16_t)(frame_start + (uint16_t)(SERVO_FRAME_US * (uint32_t)HAL_TICKS_PER_US));
-    edge = frame_start;
-    phase = 0;
+    next = g->frame_start = (uint16_t)(g->frame_start + (uint16_t)(SERVO_FRAME_US * (uint32_t)HAL_TICKS_PER_US));
+    g->phase = 0;
   }
-  OCR1A = (uint16_t)(edge - LEAD_TICKS);
+  g->edge = next;
+  OCR1A = (uint16_t)(next - LEAD_TICKS);
 }
 #endif  // __AVR__
