@@ -135,7 +135,8 @@ uint8_t proto_parse(const char *line, uint8_t len, Command *cmd) {
   return ERR_NONE;
 }
 
-void line_reset(LineBuffer *lb) {
+// NOTE: out of line: inlined by LTO it made the firmware larger (a noinline sweep, docs/firmware.md).
+__attribute__((noinline)) void line_reset(LineBuffer *lb) {
   lb->len = 0;
   lb->error = ERR_NONE;
 }

@@ -46,7 +46,8 @@ uint16_t servo_pulse_ticks(uint8_t i, uint16_t us) {
   return t < lo ? lo : t > hi ? hi : t;
 }
 
-void servo_set_target(uint8_t i, uint16_t us) {
+// NOTE: out of line: inlined by LTO it made the firmware larger (a noinline sweep, docs/firmware.md).
+__attribute__((noinline)) void servo_set_target(uint8_t i, uint16_t us) {
   if (i >= SERVO_COUNT) return;
   if (us < servo_min_us(i)) us = servo_min_us(i);
   if (us > servo_max_us(i)) us = servo_max_us(i);
