@@ -4,7 +4,9 @@
 #include "hal.h"
 #include <string.h>
 
-static const uint16_t servo_limits[SERVO_COUNT][2] PROGMEM = {
+// Not static: the ISR's assembly reads the limits and the targets (servo_isr_avr.cpp).
+extern const uint16_t servo_limits[SERVO_COUNT][2];
+const uint16_t servo_limits[SERVO_COUNT][2] PROGMEM = {
     {SERVO0_MIN_US, SERVO0_MAX_US},
     {SERVO1_MIN_US, SERVO1_MAX_US},
     {SERVO2_MIN_US, SERVO2_MAX_US},
@@ -16,7 +18,7 @@ static const int8_t servo_dir[SERVO_COUNT] PROGMEM = {SERVO0_DIR, SERVO1_DIR, SE
 
 // Shared with the ISR: 16-bit values, read and written in atomic blocks from the main loop.
 volatile uint16_t servo_pos[SERVO_COUNT];
-static volatile uint16_t servo_target[SERVO_COUNT];
+volatile uint16_t servo_target[SERVO_COUNT];
 
 uint16_t servo_min_us(uint8_t i) { return pgm_read_word(&servo_limits[i][0]); }
 uint16_t servo_max_us(uint8_t i) { return pgm_read_word(&servo_limits[i][1]); }

@@ -16,7 +16,7 @@ uint16_t servo_target_us(uint8_t i);
 uint16_t servo_pos_us(uint8_t i);               // the pulse sent in the current frame
 bool servo_reached(void);                       // every position equals its target
 void servo_hold(void);                          // targets := positions (STOP)
-void servo_frame(void);                         // one frame of the ramp (the ISR calls it)
+void servo_frame(void);                         // one frame of the ramp (the AVR's ISR does the same in assembly)
 
 uint16_t servo_min_us(uint8_t i);
 uint16_t servo_max_us(uint8_t i);
@@ -25,7 +25,7 @@ uint16_t servo_centre_us(uint8_t i);
 // 0 % = one end, 50 % = trimmed centre, 100 % = the other end; direction picks the end.
 uint16_t servo_half_pct_to_us(uint8_t i, uint8_t half_pct);
 
-// What the ISR really sends (servo_isr_avr.cpp, its edge code is assembly): every edge lands 0..7 CPU
+// What the ISR really sends (servo_isr_avr.cpp, all assembly since session 7): every edge lands 0..7 CPU
 // cycles after its Timer1 tick (an 8-cycle spin loop on an 8-cycle tick), and in one ISR the rising
 // store comes 7 cycles after the falling one, so a pulse of n ticks lasts n * 8 cycles - 14 .. + 0: never
 // longer than its ticks, whatever the main loop's instructions do to the ISR's entry (with 5 cycles it was
@@ -35,4 +35,6 @@ uint16_t servo_half_pct_to_us(uint8_t i, uint8_t half_pct);
 #define SERVO_PULSE_LONG_CYCLES 0    // worst case above it
 // Timer1 ticks for a pulse of us: 2 * us, kept inside the servo's limits by that worst case, so no
 // pulse ever measures outside MIN_US..MAX_US (the rig once saw 2001 us on a 2000 us limit).
+// The AVR's ISR does the same in assembly (servo_isr_avr.cpp): keep the two alike (native tests check this
+// one, the HIL tests test_hil_usb/test_hil_gait the ISR's pulses).
 uint16_t servo_pulse_ticks(uint8_t i, uint16_t us);
