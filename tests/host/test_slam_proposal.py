@@ -186,6 +186,28 @@ def _noisy_maps(rng, n_maps=3):
     return np.array(maps), np.array(hits)
 
 
+def test_gmapping_counts_a_carved_cell_that_holds_end_points_with_hit_q():
+    """A room whose walls beams have carved below zero (q = -20, as grazing beams leave a wall seen at a slant) but
+    whose cells hold end points: with hit_q 0 no beam finds a cell and the climb cannot start; with hit_q 40
+    (the default) the scan is matched within a cell from 10 cm off; at q = -60 (below -hit_q) the walls are not
+    found (a few end points beyond a wall, in unknown cells that hold them, still count)."""
+    beams = laser()
+    truth = np.array([4.0, 3.5, -2.0])
+    ends = P.scan_ends(beams, scan_of(truth, beams, np.random.default_rng(1)), RES)
+    room = room_map()
+    hits = np.zeros((1,) + GRID.shape + (3,), dtype=np.int16)
+    P.hit_update(hits, GRID.geometry, truth[None], ends)
+    g = GRID.geometry
+    for q_wall, hit_q, found in ((-20, 0, False), (-20, 40, True), (-60, 40, False)):
+        q = np.where(room > 0, q_wall, room).astype(np.int8)
+        settings = P.Proposal(kind="gmapping", score_sigma=0.01, hit_q=hit_q).vector()
+        n = P.gm_score(to_tiles(q), hits[0], g, *truth, ends, settings)[2]
+        assert (n > 0.8 * len(ends)) if found else n < 0.05 * len(ends), (q_wall, hit_q, n)
+        if found:
+            x, y, th, _ = P.gm_optimize(to_tiles(q), hits[0], g, truth[0] + 0.1, truth[1], truth[2], ends, settings)
+            assert math.hypot(x - truth[0], y - truth[1]) < RES and abs(th - truth[2]) < math.radians(1.0)
+
+
 def test_gmapping_kernels_equal_their_references():
     """gm_score, gm_optimize, gm_match and hit_update against reference.py on noisy maps with random mean end
     points (candidates found, missed and rejected by the free-cell test), with a failed match among the particles."""
@@ -195,8 +217,8 @@ def test_gmapping_kernels_equal_their_references():
     ends = P.scan_ends(beams, scan_of(truth, beams, rng), RES)
     maps, hits = _noisy_maps(rng)
     g = GRID.geometry
-    for kernel in (0, 1, 2):
-        settings = P.Proposal(kind="gmapping", kernel=kernel).vector()
+    for kernel, hit_q in ((0, 0), (1, 0), (2, 0), (1, 40)):  # hit_q: cells with end points count down to -40
+        settings = P.Proposal(kind="gmapping", kernel=kernel, hit_q=hit_q).vector()
         for q, h in zip(maps[:2], hits[:2]):
             for pose in ([3.05, 2.45, 0.75], [2.9, 2.6, 0.6], [0.2, 0.1, -3.0]):
                 a = P.gm_score(to_tiles(q), h, g, *pose, ends, settings)
@@ -206,14 +228,15 @@ def test_gmapping_kernels_equal_their_references():
             a = P.gm_optimize(to_tiles(q), h, g, 3.08, 2.43, 0.75, ends, settings)
             b = R.gm_optimize(q, h, g, 3.08, 2.43, 0.75, ends, settings)
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
-    settings = P.Proposal(kind="gmapping").vector()
     start = np.array([[3.1, 2.45, 0.72], [2.95, 2.55, 0.68], [3.0, 2.4, 0.75], [3.0, 2.5, 0.7]])
-    out = [(start.copy(), np.zeros(4), np.zeros(4, dtype=np.int64)) for _ in range(2)]
-    P.gm_match(to_tiles(maps), hits, g, out[0][0], ends, settings, *out[0][1:])
-    R.gm_match(maps, hits, g, out[1][0], ends, settings, *out[1][1:])
-    for a, b in zip(*out):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
-    assert list(out[0][2]) == [1, 1, 1, 0] and np.array_equal(out[0][0][3], start[3])  # failed: the sample kept
+    for hit_q in (0, 40):
+        settings = P.Proposal(kind="gmapping", hit_q=hit_q).vector()
+        out = [(start.copy(), np.zeros(4), np.zeros(4, dtype=np.int64)) for _ in range(2)]
+        P.gm_match(to_tiles(maps), hits, g, out[0][0], ends, settings, *out[0][1:])
+        R.gm_match(maps, hits, g, out[1][0], ends, settings, *out[1][1:])
+        for a, b in zip(*out):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+        assert list(out[0][2]) == [1, 1, 1, 0] and np.array_equal(out[0][0][3], start[3])  # failed: the sample kept
     h_k, h_r = hits.copy(), hits.copy()
     P.hit_update(h_k, g, out[0][0], ends)
     R.hit_update(h_r, g, out[0][0], ends)

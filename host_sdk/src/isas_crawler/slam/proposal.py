@@ -36,7 +36,7 @@ from numba import njit, prange
 from .grid import TILE_MASK, TILE_SHIFT
 
 (S_WINDOW, S_SIGMA, S_W_HIT, S_W_RAND, S_TEMPER, S_Q_OCC, S_STEP_T, S_STEP_R, S_REFINE, S_MAX_ITER, S_SAMPLE_T,
- S_SAMPLE_R, S_MIN_MATCHED, S_KERNEL, S_SCORE_SIGMA, S_LIK_SIGMA, S_NULL_LIK, S_COUNT) = range(18)
+ S_SAMPLE_R, S_MIN_MATCHED, S_KERNEL, S_SCORE_SIGMA, S_LIK_SIGMA, S_NULL_LIK, S_HIT_Q, S_COUNT) = range(19)
 
 PROPOSALS = ("auto", "odometry", "scan_match", "gmapping")
 DENSE_BEAMS = 32  # "auto": scan matching for scans of at least this many beams (a laser), odometry for fewer
@@ -64,7 +64,10 @@ class Proposal:
     exp(-d^2 / score_sigma), GMapping's sigma), lik_sigma and null_lik (the weight: -d^2 / lik_sigma a matched
     beam, null_lik / lik_sigma one that found no cell, GMapping's lsigma and nullLikelihood), ogain (the summed
     log-likelihood is divided by ogain * N before it enters the weights, GMapping's obsSigmaGain), and step_t,
-    step_r, refine (GMapping's lstep, astep, iterations), max_iter, q_occ, min_matched as below.
+    step_r, refine (GMapping's lstep, astep, iterations), max_iter, q_occ, min_matched as below; hit_q
+    (log-odds steps, 0: off): a cell that holds end points counts as occupied for the match while its log-odds
+    is above -hit_q, not only at q_occ and above (GMapping counts a cell hit by a tenth of the beams that reached
+    it; beams that pass a wall at a slant carve its cells below zero here).
 
     window (cells), sigma (m), w_hit, w_rand, temper: the likelihood field; q_occ: a cell at or above this
     log-odds step counts as occupied; step_t (m), step_r (rad): the hill climb's first steps, halved `refine` times
@@ -90,6 +93,7 @@ class Proposal:
     lik_sigma: float = 0.075
     null_lik: float = -0.5
     ogain: float = 3.0
+    hit_q: int = 40
 
     def __post_init__(self):
         if self.kind not in PROPOSALS:
@@ -105,6 +109,8 @@ class Proposal:
         if not (0 <= self.kernel <= 3 and self.score_sigma > 0 and self.lik_sigma > 0 and self.null_lik <= 0
                 and self.ogain > 0):
             raise ValueError("proposal: need 0 <= kernel <= 3, score_sigma, lik_sigma, ogain > 0, null_lik <= 0")
+        if not 0 <= self.hit_q <= 128:
+            raise ValueError(f"proposal: hit_q must lie in [0, 128] log-odds steps, got {self.hit_q!r}")
 
     def method(self, n_beams: int) -> str:
         """How a scan of n_beams is used: "odometry", "scan_match" or "gmapping" (kind "auto": gmapping for a
@@ -126,6 +132,7 @@ class Proposal:
         v[S_SAMPLE_T], v[S_SAMPLE_R], v[S_MIN_MATCHED] = self.sample_t, self.sample_r, self.min_matched
         v[S_KERNEL], v[S_SCORE_SIGMA], v[S_LIK_SIGMA], v[S_NULL_LIK] = (self.kernel, self.score_sigma, self.lik_sigma,
                                                                         self.null_lik)
+        v[S_HIT_Q] = self.hit_q
         return v
 
 
@@ -327,11 +334,22 @@ def scan_match(maps, grid, prior, ends, motion, eps, settings, poses, loglik, ma
 # count of hits, capped at HIT_CAP), so matching is not limited to cell centres.
 
 
+@njit(cache=True, inline="always")
+def _gm_occupied(cells, hits, grid, i, j, q_occ, hit_q):
+    """Whether cell (i, j) counts as occupied for the match: q >= q_occ, or (hit_q > 0) it holds end points and
+    q > -hit_q."""
+    q = _cell(cells, grid, i, j)
+    if q >= q_occ:
+        return True
+    return hit_q > 0 and q > -hit_q and 0 <= i < grid.height and 0 <= j < grid.width and hits[i, j, 2] > 0
+
+
 @njit(cache=True)
 def gm_score(cells, hits, grid, x, y, th, ends, settings):
     """(score, log-likelihood, beams that found a cell) of one pose: the sums described above."""
     k = int(settings[S_KERNEL])
     q_occ = int(settings[S_Q_OCC])
+    hit_q = int(settings[S_HIT_Q])
     inv_ss = 1.0 / settings[S_SCORE_SIGMA]
     inv_ls = 1.0 / settings[S_LIK_SIGMA]
     unit = grid.res / HIT_SCALE
@@ -346,7 +364,8 @@ def gm_score(cells, hits, grid, x, y, th, ends, settings):
         for di in range(-k, k + 1):
             for dj in range(-k, k + 1):
                 i, j = ei + di, ej + dj
-                if _cell(cells, grid, i, j) >= q_occ and _cell(cells, grid, i + fi, j + fj) < q_occ:
+                if (_gm_occupied(cells, hits, grid, i, j, q_occ, hit_q)
+                        and not _gm_occupied(cells, hits, grid, i + fi, j + fj, q_occ, hit_q)):
                     dx = grid.x0 + (j + 0.5) * grid.res + hits[i, j, 0] * unit - ex
                     dy = grid.y0 + (i + 0.5) * grid.res + hits[i, j, 1] * unit - ey
                     best = min(best, dx * dx + dy * dy)

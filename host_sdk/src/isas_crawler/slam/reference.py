@@ -331,14 +331,19 @@ def scan_match(maps, grid, prior, ends, motion, eps, settings, poses, loglik, ma
 
 def gm_score(q, hits, grid, x, y, th, ends, settings):
     """proposal.gm_score on an (H, W) map: each end point's neighbourhood as index arrays."""
-    from .proposal import HIT_SCALE, S_KERNEL, S_LIK_SIGMA, S_NULL_LIK, S_Q_OCC, S_SCORE_SIGMA
-    k, q_occ, res = int(settings[S_KERNEL]), settings[S_Q_OCC], grid.res
+    from .proposal import HIT_SCALE, S_HIT_Q, S_KERNEL, S_LIK_SIGMA, S_NULL_LIK, S_Q_OCC, S_SCORE_SIGMA
+    k, q_occ, hit_q, res = int(settings[S_KERNEL]), settings[S_Q_OCC], settings[S_HIT_Q], grid.res
     unit, inv = res / HIT_SCALE, 1.0 / res
     c, s = math.cos(th), math.sin(th)
 
     def at(i, j):
         inside = (i >= 0) & (j >= 0) & (i < grid.height) & (j < grid.width)
         return np.where(inside, q[np.clip(i, 0, grid.height - 1), np.clip(j, 0, grid.width - 1)], 0)
+
+    def occupied(i, j):
+        inside = (i >= 0) & (j >= 0) & (i < grid.height) & (j < grid.width)
+        held = inside & (hits[np.clip(i, 0, grid.height - 1), np.clip(j, 0, grid.width - 1), 2] > 0)
+        return (at(i, j) >= q_occ) | ((hit_q > 0) & held & (at(i, j) > -hit_q))
 
     score, ll, n_match = 0.0, 0.0, 0
     offs = np.arange(-k, k + 1)
@@ -348,7 +353,7 @@ def gm_score(q, hits, grid, x, y, th, ends, settings):
         ei, ej = math.floor((ey - grid.y0) * inv), math.floor((ex - grid.x0) * inv)
         fi, fj = math.floor((fy - grid.y0) * inv) - ei, math.floor((fx - grid.x0) * inv) - ej
         ii, jj = np.meshgrid(ei + offs, ej + offs, indexing="ij")
-        ok = (at(ii, jj) >= q_occ) & (at(ii + fi, jj + fj) < q_occ)
+        ok = occupied(ii, jj) & ~occupied(ii + fi, jj + fj)
         if not ok.any():
             ll += settings[S_NULL_LIK] / settings[S_LIK_SIGMA]
             continue
