@@ -217,5 +217,8 @@ def test_physical_world_table(capsys):
         accuracy.run_worlds(seeds=1, worlds=("physical, laser",))
     for r in rows:
         assert 0 < r["map_strict_accuracy"] <= r["map_accuracy"] <= 1 and r["max_heading_error_deg"] >= 0
+        assert 0 < r["published_map_strict_accuracy"] <= 1 and 0 < r["published_map_cells_known"]
+    assert rows[1]["published_map_strict_accuracy"] == pytest.approx(direct["published_map_strict_accuracy"])
     text = accuracy.world_table(rows)
-    assert "| gap | physical |" in text and "strict map quality" in text
+    assert "| gap | physical |" in text and "published map: strict quality" in text
+    assert f"{rows[1]['published_map_strict_accuracy'] * 100:.1f} % / {rows[1]['published_map_cells_known']:.0f}" in text

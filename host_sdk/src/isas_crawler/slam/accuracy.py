@@ -128,7 +128,9 @@ WORLDS = ("ideal", "ideal, gyro", "physical", "physical, gyro", "physical, gait 
 DEFAULT_WORLDS = WORLDS[:4]  # the docs' table; "gait calibrated": --world-kinds
 CALIBRATION_SEED = 1000  # the calibration's own walk: never one of the table's seeds
 WORLD_COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "final_heading_error_deg", "max_heading_error_deg",
-                 "map_strict_accuracy", "map_accuracy", "map_wall_recall", "map_free_outside")
+                 "published_map_strict_accuracy", "published_map_cells_known", "published_map_wall_recall",
+                 "published_map_free_outside", "map_strict_accuracy", "map_cells_known", "map_accuracy",
+                 "map_wall_recall", "map_free_outside")
 
 
 def _scene_and_route(name):
@@ -184,25 +186,30 @@ def run_worlds(seeds=10, first_seed=0, scenes=WORLD_SCENES, worlds=DEFAULT_WORLD
             for c in WORLD_COLUMNS:
                 vals = np.array([m[c] for m in per_seed], dtype=float)
                 row[c] = float(np.median(vals))
-                row[c + "_worst"] = float(vals.min() if c.startswith("map") and c != "map_free_outside"
+                row[c + "_worst"] = float(vals.min() if "map_" in c and not c.endswith(("_free_outside", "_known"))
                                           else vals.max())
             rows.append(row)
             progress(f"accuracy: {sc}, {row['world']}: final {row['final_error_m'] * 100:.1f} cm, max "
-                     f"{row['max_error_m'] * 100:.1f} cm, strict map {row['map_strict_accuracy'] * 100:.1f} % "
+                     f"{row['max_error_m'] * 100:.1f} cm, strict map published "
+                     f"{row['published_map_strict_accuracy'] * 100:.1f} % (particle's {row['map_strict_accuracy'] * 100:.1f} %) "
                      f"({time.perf_counter() - t0:.0f} s)")
     return rows
 
 
 def world_table(rows) -> str:
+    """The --worlds table: position, heading, then the published map (publish.rebuild_map: the goal's strict map
+    quality) and the best particle's own map beside it, each with the cells it knows."""
     lines = ["| scene | world | final error (cm) | max error (cm) | mean error (cm) | heading error: final / max (°) | "
-             "strict map quality | map cells right | walls found | free cells outside the room |",
-             "|" + "---|" * 10]
+             "published map: strict quality / cells known / walls found / free cells outside | "
+             "best particle's map: strict quality / cells known / walls found / free cells outside |",
+             "|" + "---|" * 8]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['world']} | {r['final_error_m'] * 100:.1f} | {r['max_error_m'] * 100:.1f} | "
                      f"{r['mean_error_m'] * 100:.1f} | {r['final_heading_error_deg']:.1f} / "
-                     f"{r['max_heading_error_deg']:.1f} | {r['map_strict_accuracy'] * 100:.1f} % | "
-                     f"{r['map_accuracy'] * 100:.1f} % | {r['map_wall_recall'] * 100:.0f} % | "
-                     f"{r['map_free_outside']:.0f} |")
+                     f"{r['max_heading_error_deg']:.1f} | {r['published_map_strict_accuracy'] * 100:.1f} % / "
+                     f"{r['published_map_cells_known']:.0f} / {r['published_map_wall_recall'] * 100:.0f} % / "
+                     f"{r['published_map_free_outside']:.0f} | {r['map_strict_accuracy'] * 100:.1f} % / "
+                     f"{r['map_cells_known']:.0f} / {r['map_wall_recall'] * 100:.0f} % / {r['map_free_outside']:.0f} |")
     return "\n".join(lines)
 
 

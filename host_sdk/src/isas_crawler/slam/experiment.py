@@ -12,10 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .beams import range_array
 from .fastslam import Contact, FastSLAM
 from ..kinematics import BODY_RADIUS
 from ..motion_model import GYRO_REST_READS, GyroZero
 from .grid import FREE, OCCUPIED, UNKNOWN, GridSpec, to_tiles
+from .publish import MapModel, rebuild_map
 from .sensor_model import Sensor, SensorModel
 
 MAP_MARGIN = 0.3  # metres of map around the scene's walls: sonar hits on the outer walls stay inside the grid
@@ -40,6 +42,8 @@ class ExperimentResult:
     best_map: np.ndarray  # -1 unknown / 0 free / 1 occupied
     truth_map: np.ndarray  # the scene rasterised: 1 a wall passes through the cell, else 0
     slam: FastSLAM = field(repr=False)
+    scans: list = field(default_factory=list, repr=False)  # every update's readings (metres, NaN: no echo)
+    published_map: np.ndarray | None = None  # publish.rebuild_map from best_path and scans: the map a user gets
 
 
 def rasterise(scene, grid: GridSpec) -> np.ndarray:
@@ -195,7 +199,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
                    unknown_heading: float | None = None, calibration=None, resolution: float = 0.02,
                    readings: int = 10, model=None, on_step=None, average_noise: bool = True,
                    best_by: str = "lineage", prior_map: str | None = None, gyro: bool = False, physics=None,
-                   filter_calibration=None, cone: float | None = FILTER_CONE, proposal=None) -> ExperimentResult:
+                   filter_calibration=None, cone: float | None = FILTER_CONE, proposal=None,
+                   map_model: MapModel | None = None) -> ExperimentResult:
     """Walk `route` (profile names; default scenes/table.route.json) in `scene` (default scenes/table.json).
 
     unknown_heading: the true start heading is off by an offset drawn uniformly in +-unknown_heading (from the
@@ -211,6 +216,9 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     of the report's experiment, which the accuracy tables of sessions 1-4 measured).
     filter_calibration: the filter's calibration when it differs from the robot's true one (`calibration`, which
     the world walks by): e.g. calibrate.calibrate_gait_in_world's fit of the gait in the physical world.
+    map_model: the published map's model (publish.MapModel; None: its defaults). The metrics' map_* figures are
+    the best particle's own map (what the filter localises on); published_map_* are the map rebuilt at the end
+    from the best particle's path and every reading (publish.rebuild_map, GMapping's way), the map a user gets.
     """
     from .. import sim as simmod
     from ..calibration import default_calibration
@@ -239,7 +247,9 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
             zero.rest(crawler.imu())
 
     t0 = time.perf_counter()
-    slam.update(crawler.scan(readings))
+    scan = crawler.scan(readings)
+    scans = [range_array(scan, slam.beams.shape[0])]
+    slam.update(scan)
     rest()
     true_poses = [crawler.true_pose]
     est = [slam.best_pose]
@@ -251,6 +261,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     for k, name in enumerate(route, 1):
         moved = crawler.walk(name)
         scan = crawler.scan(readings)
+        scans.append(range_array(scan, slam.beams.shape[0]))
         rest()
         # the firmware's sum, in its 0.01° steps, as Controller reads it, less the offset measured at rest
         turn = zero.correct(crawler.imu().turn, moved.duration) if gyro else None
@@ -273,6 +284,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     path_err = np.hypot(path[:, 0] - true_poses[:, 0], path[:, 1] - true_poses[:, 1])
     ml = slam.best_map()
     truth = rasterise(scene, grid)
+    inside = interior(truth, grid, scene.start)
+    published = rebuild_map(grid, path, scans, slam.beams, map_model)
     heading_err = np.abs((est[:, 2] - true_poses[:, 2] + math.pi) % (2 * math.pi) - math.pi)
     metrics = {
         "particles": int(particles),
@@ -300,6 +313,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         "world": crawler.physics.describe(),
         "final_heading_error_deg": float(np.degrees(heading_err[-1])),
         "max_heading_error_deg": float(np.degrees(heading_err.max())),
-        **map_quality(ml, truth, interior(truth, grid, scene.start)),
+        **map_quality(ml, truth, inside),
+        **{"published_" + k: v for k, v in map_quality(published, truth, inside).items()},
     }
-    return ExperimentResult(true_poses, est, est_mean, path, errors, route, metrics, grid, ml, truth, slam)
+    return ExperimentResult(true_poses, est, est_mean, path, errors, route, metrics, grid, ml, truth, slam, scans,
+                            published)
