@@ -56,7 +56,8 @@ def test_scan_update_matches_reference(mode, n_beams):
     # the default model (its multipath guard fires often on these random maps), one without the guard, one that
     # carves free space only near the axis, narrower than the beams' 15°), and one that past 0.4 m only clears occupied evidence (clear_range)
     for model in (SensorModel(), SensorModel(l_guard=0.0), SensorModel(l_guard=0.0, carve_cone=math.radians(6)),
-                  SensorModel(free_range=0.4, clear_range=math.inf, carve_cone=math.radians(10))):
+                  SensorModel(free_range=0.4, clear_range=math.inf, carve_cone=math.radians(10)),
+                  SensorModel(w_oblique=0.8, w_long=0.3)):
         params = model.vector()
         m_k, m_r = to_tiles(maps), maps.copy()
         l_k, l_r = np.zeros(n), np.zeros(n)
@@ -516,3 +517,30 @@ def test_past_free_range_a_reading_clears_occupied_evidence_but_marks_nothing_fr
     q[row, cols[2]] = q[row, cols[3]] = 30
     R.beam_map_update(q, g.geometry, np.zeros(3), beam, 1.4, arrays(model.vector(), MODE_MAP_ONLY))
     assert q[row, cols[2]] == q[row, cols[3]] == 30
+
+
+def test_an_off_axis_nearest_wall_makes_a_long_echo_likelier_and_its_hit_less():
+    """w_oblique: z* at the cone's edge (a flat wall met at a steep incidence) keeps 1 - w_oblique of its hit, and
+    the rest goes to the long echo; on the axis nothing changes. Kernel and reference agree."""
+    g = GridSpec.around(0.0, 0.0, 3.0, 0.02)
+    beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=math.radians(30), max_range=2.0)], NOISE)[0]
+    r0, c = g.world_to_cell(0.0, 0.0)[0], g.world_to_cell(0.6, 0.0)[1]
+    r_edge = g.world_to_cell(0.0, 0.6 * math.tan(math.radians(14.5)))[0]  # near the edge of the 30° cone at 0.6 m
+    out = {}
+    for where, row in (("axis", r0), ("edge", r_edge)):
+        q = np.zeros(g.shape, dtype=np.int8)
+        q[row, c] = 40
+        for w in (0.0, 0.8):
+            params = SensorModel(w_oblique=w).vector()
+            for z in (0.6, 1.2):  # the wall's echo, and a long one
+                ll_k, _, _ = K.beam_update(to_tiles(q), g.geometry, np.zeros(3), beam, z, arrays(params))
+                ll_r = R.beam_log_likelihood(q, g.geometry, np.zeros(3), beam, z, arrays(params))
+                assert ll_k == pytest.approx(ll_r, abs=1e-12)
+                out[where, w, z] = ll_k
+    # the "axis" cell's centre lies half a cell off the axis: u = 0.06, g = 0.997
+    assert out["axis", 0.8, 0.6] == pytest.approx(out["axis", 0.0, 0.6], abs=0.01)
+    assert out["axis", 0.8, 1.2] == pytest.approx(out["axis", 0.0, 1.2], abs=0.01)
+    assert out["edge", 0.8, 0.6] < out["edge", 0.0, 0.6]
+    assert out["edge", 0.8, 1.2] > out["edge", 0.0, 1.2] + 0.3
+    with pytest.raises(ValueError, match="w_oblique"):
+        SensorModel(w_oblique=1.5)

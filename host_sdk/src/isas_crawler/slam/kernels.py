@@ -22,7 +22,7 @@ from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_C
                            P_CLEAR_RANGE, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
                            P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_GUARD, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_LONG,
-                           P_W_NEW, P_W_RAND, P_W_SHORT, P_W_TENTATIVE)
+                           P_W_NEW, P_W_OBLIQUE, P_W_RAND, P_W_SHORT, P_W_TENTATIVE)
 
 _EPS_A = 1e-12
 SCAN_CHUNKS = 64  # scan_update splits the particles into this many chunks (a scratch each, any thread count)
@@ -324,6 +324,21 @@ def beam_update(cells, grid, pose, beam, z, model):
                             cells)
 
 
+@njit(cache=True, inline="always")
+def off_axis(dx, dy, ca, sa, t):
+    """How far off the beam's axis the cell at (dx, dy) lies, as a share of the cone's half-width at its range:
+    0 on the axis, 1 at the edge (capped at 1: the minimum-width strip near the apex)."""
+    along = dx * ca + dy * sa
+    return min(1.0, abs(dy * ca - dx * sa) / max(along * t, 1e-12))
+
+
+@njit(cache=True, inline="always")
+def nearer(r2, u, best2, best_u):
+    """A cell at squared range r2 and off-axis share u replaces the nearest so far (best2, best_u): nearer, or as
+    near and closer to the axis (so the order the cells are met in does not matter)."""
+    return r2 < best2 or (r2 == best2 and u < best_u)
+
+
 @njit(cache=True)
 def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
     """One beam on one particle's map, in one pass over its cone: reads each cell's old value for the likelihood,
@@ -390,6 +405,8 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
     r_cap2 = r_cap * r_cap
     z_min2 = math.inf  # nearest cell with q > 0
     z_sure2 = math.inf  # nearest confirmed cell, q >= q_sure
+    u_min = 1.0  # their off-axis shares (off_axis: SensorModel.w_oblique)
+    u_sure = 1.0
     q_sure = int(params[P_Q_CONFIRMED])
     n_band = 0
     n_known = 0
@@ -430,9 +447,13 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
                             old = np.int64(cells[base + u * cc])
                             if old > 0:
                                 dx = x0 + ((tj << TILE_SHIFT) + u + 0.5) * res - sx
-                                z_min2 = min(z_min2, dx * dx + dy2)
-                                if old >= q_sure:
-                                    z_sure2 = min(z_sure2, dx * dx + dy2)
+                                r2 = dx * dx + dy2
+                                if r2 <= z_min2 or (old >= q_sure and r2 <= z_sure2):
+                                    ua = off_axis(dx, dy, ca, sa, t)
+                                    if nearer(r2, ua, z_min2, u_min):
+                                        z_min2, u_min = r2, ua
+                                    if old >= q_sure and nearer(r2, ua, z_sure2, u_sure):
+                                        z_sure2, u_sure = r2, ua
                             cells[base + u * cc] = max(old + q_free, -q_max)
                     else:
                         for u in range(j & TILE_MASK, u1 + 1):
@@ -450,10 +471,12 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
             clear = old > 0 and r_free2 <= r2 < r_clear2 and carve
             if (r2 < r_free2 and carve) or clear:
                 # the bulk of the cone: free space (past free_range only occupied evidence off), never in the band
-                if old > 0 and r2 < z_min2:
-                    z_min2 = r2
-                if old >= q_sure and r2 < z_sure2:
-                    z_sure2 = r2
+                if old > 0 and (r2 <= z_min2 or (old >= q_sure and r2 <= z_sure2)):
+                    ua = off_axis(dx, dy, ca, sa, t)
+                    if nearer(r2, ua, z_min2, u_min):
+                        z_min2, u_min = r2, ua
+                    if old >= q_sure and nearer(r2, ua, z_sure2, u_sure):
+                        z_sure2, u_sure = r2, ua
                 new = max(old + q_free, 0 if clear else -q_max)
                 cells[c] = new
                 if heuristic:
@@ -463,10 +486,12 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
                 continue
             in_band = band_lo2 <= r2 <= band_hi2
             if r2 <= r_ll2:
-                if old > 0 and r2 < z_min2:
-                    z_min2 = r2
-                if old >= q_sure and r2 < z_sure2:
-                    z_sure2 = r2
+                if old > 0 and (r2 <= z_min2 or (old >= q_sure and r2 <= z_sure2)):
+                    ua = off_axis(dx, dy, ca, sa, t)
+                    if nearer(r2, ua, z_min2, u_min):
+                        z_min2, u_min = r2, ua
+                    if old >= q_sure and nearer(r2, ua, z_sure2, u_sure):
+                        z_sure2, u_sure = r2, ua
                 if in_band:
                     n_band += 1
                     if old != 0:
@@ -482,22 +507,24 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
                 sq += d * d
                 n += 1
     if want_ll and not no_echo:
-        p = range_likelihood(z, math.sqrt(z_min2), n_band, n_known, sigma_e, b, r_max, params)
+        p = range_likelihood(z, math.sqrt(z_min2), n_band, n_known, sigma_e, b, r_max, params, u_min)
         if z_sure2 > z_min2:  # the nearest is tentative: or the echo came from the nearest confirmed cell
             w_t = params[P_W_TENTATIVE]
             p = w_t * p + (1.0 - w_t) * range_likelihood(z, math.sqrt(z_sure2), n_band, n_known, sigma_e, b, r_max,
-                                                         params)
+                                                         params, u_sure)
         ll = params[P_TEMPER] * math.log(p)
     return ll, sq, n
 
 
 @njit(cache=True, inline="always")
-def range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params):
-    """p(z | z*) of sensor_model.SensorModel: hit around z*, unexplored band, short return, random reading."""
+def range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params, u_min):
+    """p(z | z*) of sensor_model.SensorModel: hit around z*, unexplored band, short return, random reading;
+    u_min: z*'s cell off the axis (off_axis), whose direct echo is less likely (w_oblique)."""
     p = params[P_W_RAND] / r_max
+    g = 1.0 - params[P_W_OBLIQUE] * u_min * u_min  # the chance that z*'s wall sends a direct echo
     if z_min < math.inf:
         u = (z - z_min) / sigma_e
-        p += params[P_W_HIT] * math.exp(-0.5 * u * u) / (_SQRT_2PI * sigma_e)
+        p += g * params[P_W_HIT] * math.exp(-0.5 * u * u) / (_SQRT_2PI * sigma_e)
     if z < z_min - b:
         unknown = 1.0 if n_band == 0 else (n_band - n_known) / n_band
         p += params[P_W_NEW] * unknown / (_SQRT_2PI * sigma_e)
@@ -505,7 +532,7 @@ def range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params):
         lam = params[P_LAMBDA_SHORT]
         p += params[P_W_SHORT] * lam * math.exp(-lam * z) / (1.0 - math.exp(-lam * z_min))
     elif z > z_min + b:  # a long echo: multipath past a mirror wall, or the mirror gave none (SensorModel.w_long)
-        p += params[P_W_LONG] / max(r_max - z_min, b)
+        p += (params[P_W_LONG] + (1.0 - g) * params[P_W_HIT]) / max(r_max - z_min, b)
     return p
 
 

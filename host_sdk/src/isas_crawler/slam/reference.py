@@ -14,7 +14,8 @@ from .beams import B_ANGLE, B_K, B_MAX, B_MIN, B_SIGMA0, B_TAN_HALF, B_X, B_Y
 from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_CAP_K, P_CARVE_TAN, P_CELL_VAR,
                            P_CLEAR_RANGE, P_FREE_RANGE, P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR,
                            P_P_NOECHO_OBSTACLE, P_Q_FREE, P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_MAX, P_Q_OCC, P_TEMPER,
-                           P_W_HIT, P_W_NEW, P_W_RAND, P_W_SHORT, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG)
+                           P_W_HIT, P_W_NEW, P_W_OBLIQUE, P_W_RAND, P_W_SHORT, P_W_TENTATIVE, P_Q_GUARD,
+                           P_W_LONG)
 
 
 def wrap_angle(a):
@@ -72,33 +73,46 @@ def beam_log_likelihood(q, grid, pose, beam, z, model):
     sigma_e = math.sqrt(sigma * sigma + params[P_CELL_VAR] * res * res)
     b = band_half_width(z, beam, params, res)
     mask, r2 = cone_mask(grid, pose, beam, min(r_max, z + params[P_CAP_K] * sigma_e))
+    along, across, _ = cone_geometry(grid, pose, beam)
+    u = np.minimum(1.0, np.abs(across) / np.maximum(along * beam[B_TAN_HALF], 1e-12))  # kernels.off_axis
     occ = mask & (q > 0)
-    z_min = math.sqrt(r2[occ].min()) if occ.any() else math.inf
+    z_min, u_min = _nearest(r2, u, occ)
     sure = mask & (q >= params[P_Q_CONFIRMED])
-    z_sure = math.sqrt(r2[sure].min()) if sure.any() else math.inf
+    z_sure, u_sure = _nearest(r2, u, sure)
     band = mask & (r2 >= max(z - b, 0.0) ** 2) & (r2 <= (z + b) ** 2)
     n_band = int(band.sum())
     n_known = int((band & (q != 0)).sum())
-    p = range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params)
+    p = range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params, u_min)
     if z_sure > z_min:  # the nearest occupied cell is tentative: or the echo came from the nearest confirmed one
         w_t = params[P_W_TENTATIVE]
-        p = w_t * p + (1.0 - w_t) * range_likelihood(z, z_sure, n_band, n_known, sigma_e, b, r_max, params)
+        p = w_t * p + (1.0 - w_t) * range_likelihood(z, z_sure, n_band, n_known, sigma_e, b, r_max, params, u_sure)
     return params[P_TEMPER] * math.log(p)
 
 
-def range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params):
-    """p(z | z*): hit around z*, unexplored band, short return, random reading."""
+def _nearest(r2, u, cells):
+    """(range, off-axis share) of the nearest of `cells`; among equally near ones the one nearest the axis."""
+    if not cells.any():
+        return math.inf, 1.0
+    r2c, uc = r2[cells], u[cells]
+    m = r2c.min()
+    return math.sqrt(m), float(uc[r2c == m].min())
+
+
+def range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params, u_min=1.0):
+    """p(z | z*): hit around z*, unexplored band, short return, random reading; u_min: z*'s cell's off-axis share
+    (SensorModel.w_oblique)."""
     p = params[P_W_RAND] / r_max
+    g = 1.0 - params[P_W_OBLIQUE] * u_min * u_min
     if z_min < math.inf:
-        p += params[P_W_HIT] * math.exp(-0.5 * ((z - z_min) / sigma_e) ** 2) / (math.sqrt(2 * math.pi) * sigma_e)
+        p += g * params[P_W_HIT] * math.exp(-0.5 * ((z - z_min) / sigma_e) ** 2) / (math.sqrt(2 * math.pi) * sigma_e)
     if z < z_min - b:
         p += params[P_W_NEW] * (1.0 if n_band == 0 else (n_band - n_known) / n_band) / (math.sqrt(2 * math.pi) *
                                                                                         sigma_e)
     if z < z_min:
         lam = params[P_LAMBDA_SHORT]
         p += params[P_W_SHORT] * lam * math.exp(-lam * z) / (1.0 - math.exp(-lam * z_min))
-    elif z > z_min + b:  # a long echo (SensorModel.w_long)
-        p += params[P_W_LONG] / max(r_max - z_min, b)
+    elif z > z_min + b:  # a long echo (SensorModel.w_long), and the direct echo z*'s wall did not send (w_oblique)
+        p += (params[P_W_LONG] + (1.0 - g) * params[P_W_HIT]) / max(r_max - z_min, b)
     return p
 
 

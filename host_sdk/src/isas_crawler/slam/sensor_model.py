@@ -15,7 +15,8 @@ from .grid import Q_MAX, log_odds_to_q, q_to_probability
 
 (P_Q_OCC, P_Q_FREE, P_Q_MAX, P_FREE_RANGE, P_NOECHO_FREE_RANGE, P_BAND_MIN, P_BAND_K, P_W_HIT, P_W_NEW,
  P_W_SHORT, P_W_RAND, P_P_NOECHO_OBSTACLE, P_P_NOECHO_CLEAR, P_LAMBDA_SHORT, P_CAP_K, P_TEMPER, P_OCC_WIDTH,
- P_CELL_VAR, P_Q_CONFIRMED, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG, P_CARVE_TAN, P_CLEAR_RANGE, P_COUNT) = range(25)
+ P_CELL_VAR, P_Q_CONFIRMED, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG, P_CARVE_TAN, P_CLEAR_RANGE, P_W_OBLIQUE,
+ P_COUNT) = range(26)
 
 MODE_SONAR, MODE_HEURISTIC, MODE_MAP_ONLY = 0, 1, 2
 LIKELIHOODS = {"sonar": MODE_SONAR, "heuristic": MODE_HEURISTIC}
@@ -63,7 +64,13 @@ class SensorModel:
       clear_range: past free_range (and up to the band, and to a guarding wall), a reading still takes l_free
       off cells that hold occupied evidence, down to unknown, but marks no cell free: a long reading may have
       passed a mirror wall, so it cannot say that space is free, while an obstacle it went through (a
-      multipath echo's band, an arc's artefact) it did not see; 0: off.
+      multipath echo's band, an arc's artefact) it did not see; 0: off;
+      w_oblique: the nearest wall cell z* may lie off the beam's axis, u = |across| / (along tan(half)) of the
+      cone's half-width (0 on the axis, 1 at the edge); a flat wall whose nearest cell in the cone lies at its
+      edge has its foot outside the cone, so the beam meets it at a steep incidence and a smooth wall mirrors it
+      away. The hit term keeps g = 1 - w_oblique u^2 of w_hit, and the rest, (1 - g) w_hit, goes to the long
+      echo beyond z* (uniform, as w_long): the HC-SR04's two-way pattern is -6 dB at the edge of the filter's
+      30° cone, and a mirror beyond its critical angle returns nothing (acoustics.py); 0: off.
     """
 
     l_occ: float = 0.85
@@ -89,6 +96,7 @@ class SensorModel:
     w_long: float = 0.1
     carve_cone: float = 0.0
     clear_range: float = 0.0
+    w_oblique: float = 0.0
 
     def __post_init__(self):
         if not (self.l_occ > 0 and self.l_free < 0):
@@ -106,6 +114,8 @@ class SensorModel:
             raise ValueError("w_tentative must lie in (0, 1]")
         if self.l_guard < 0 or not 0 <= self.w_long <= 1:
             raise ValueError("l_guard must be >= 0 (0: off), w_long in [0, 1]")
+        if not 0 <= self.w_oblique <= 1:
+            raise ValueError("w_oblique must lie in [0, 1] (0: off)")
         if not 0 <= self.carve_cone < math.pi:
             raise ValueError("carve_cone must lie in [0, pi) rad (0: the beam's cone)")
         if self.l_confirmed <= 0:
@@ -154,6 +164,7 @@ class SensorModel:
         v[P_W_LONG] = self.w_long
         v[P_CARVE_TAN] = math.tan(0.5 * self.carve_cone)
         v[P_CLEAR_RANGE] = self.clear_range
+        v[P_W_OBLIQUE] = self.w_oblique
         return v
 
     def arrays(self, mode: int = MODE_SONAR) -> ModelArrays:
