@@ -100,7 +100,7 @@ def test_scene_round_trip_keeps_unknown_keys(tmp_path):
     assert sim.scene_from_dict({"walls": []}).start == (0.0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize("name", ["table", "corridor", "room"])
+@pytest.mark.parametrize("name", ["table", "corridor", "room", "slanted", "gap", "alcove"])
 def test_shipped_scenes_load(name):
     s = sim.load_scene(sim.SCENES_DIR / f"{name}.json")
     assert s.name == name and len(s.segments) >= 4

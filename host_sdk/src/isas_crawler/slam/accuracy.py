@@ -4,7 +4,7 @@
                                          [--particles 1,1000] [--gyro] [--model FIELD=VALUE ...] [--json FILE]
     python -m isas_crawler.slam.accuracy --prior-maps [--seeds 10]   (localisation against mapping, 1,000 particles,
                                                                        and whether the filter's belief is honest)
-    python -m isas_crawler.slam.accuracy --worlds [--seeds 10] [--scenes table,slanted,gap] [--physics-off E,..]
+    python -m isas_crawler.slam.accuracy --worlds [--seeds 10] [--scenes table,slanted,gap,alcove] [--physics-off E,..]
                                          [--world-kinds "ideal;ideal, gyro;physical;physical, gyro"]
                                          (the ideal world against the physical one, side by side, each without and
                                          with the gyro; "physical, gait calibrated" on request)
@@ -123,7 +123,8 @@ def _prior_metrics(task):
                           physics=Physics.ideal()).metrics
 # ---- ideal world against the physical one (docs/slam.md, "Physical world") ---------------------------------
 
-WORLD_SCENES = ("table", "slanted", "gap")  # scenes/NAME.json walked along scenes/NAME.route.json
+# scenes/NAME.json walked along scenes/NAME.route.json; alcove is held out: no setting was ever tuned on it
+WORLD_SCENES = ("table", "slanted", "gap", "alcove")
 WORLDS = ("ideal", "ideal, gyro", "physical", "physical, gyro", "physical, gait calibrated")
 DEFAULT_WORLDS = WORLDS[:4]  # the docs' table; "gait calibrated": --world-kinds
 CALIBRATION_SEED = 1000  # the calibration's own walk: never one of the table's seeds
