@@ -339,6 +339,19 @@ def nearer(r2, u, best2, best_u):
     return r2 < best2 or (r2 == best2 and u < best_u)
 
 
+@njit(cache=True, inline="always")
+def _nearest_cells(dx, dy, r2, old, q_sure, ca, sa, t, z_min2, u_min, z_sure2, u_sure):
+    """An occupied cell (old > 0) at (dx, dy), r2 from the sensor, into the nearest occupied and the nearest
+    confirmed (old >= q_sure) cells so far, each a squared range and an off-axis share (off_axis, nearer)."""
+    if r2 <= z_min2 or (old >= q_sure and r2 <= z_sure2):
+        ua = off_axis(dx, dy, ca, sa, t)
+        if nearer(r2, ua, z_min2, u_min):
+            z_min2, u_min = r2, ua
+        if old >= q_sure and nearer(r2, ua, z_sure2, u_sure):
+            z_sure2, u_sure = r2, ua
+    return z_min2, u_min, z_sure2, u_sure
+
+
 @njit(cache=True)
 def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
     """One beam on one particle's map, in one pass over its cone: reads each cell's old value for the likelihood,
@@ -448,12 +461,8 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
                             if old > 0:
                                 dx = x0 + ((tj << TILE_SHIFT) + u + 0.5) * res - sx
                                 r2 = dx * dx + dy2
-                                if r2 <= z_min2 or (old >= q_sure and r2 <= z_sure2):
-                                    ua = off_axis(dx, dy, ca, sa, t)
-                                    if nearer(r2, ua, z_min2, u_min):
-                                        z_min2, u_min = r2, ua
-                                    if old >= q_sure and nearer(r2, ua, z_sure2, u_sure):
-                                        z_sure2, u_sure = r2, ua
+                                z_min2, u_min, z_sure2, u_sure = _nearest_cells(dx, dy, r2, old, q_sure, ca, sa, t,
+                                                                                z_min2, u_min, z_sure2, u_sure)
                             cells[base + u * cc] = max(old + q_free, -q_max)
                     else:
                         for u in range(j & TILE_MASK, u1 + 1):
@@ -471,12 +480,9 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
             clear = old > 0 and r_free2 <= r2 < r_clear2 and carve
             if (r2 < r_free2 and carve) or clear:
                 # the bulk of the cone: free space (past free_range only occupied evidence off), never in the band
-                if old > 0 and (r2 <= z_min2 or (old >= q_sure and r2 <= z_sure2)):
-                    ua = off_axis(dx, dy, ca, sa, t)
-                    if nearer(r2, ua, z_min2, u_min):
-                        z_min2, u_min = r2, ua
-                    if old >= q_sure and nearer(r2, ua, z_sure2, u_sure):
-                        z_sure2, u_sure = r2, ua
+                if old > 0:
+                    z_min2, u_min, z_sure2, u_sure = _nearest_cells(dx, dy, r2, old, q_sure, ca, sa, t, z_min2, u_min,
+                                                                    z_sure2, u_sure)
                 new = max(old + q_free, 0 if clear else -q_max)
                 cells[c] = new
                 if heuristic:
@@ -486,12 +492,9 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
                 continue
             in_band = band_lo2 <= r2 <= band_hi2
             if r2 <= r_ll2:
-                if old > 0 and (r2 <= z_min2 or (old >= q_sure and r2 <= z_sure2)):
-                    ua = off_axis(dx, dy, ca, sa, t)
-                    if nearer(r2, ua, z_min2, u_min):
-                        z_min2, u_min = r2, ua
-                    if old >= q_sure and nearer(r2, ua, z_sure2, u_sure):
-                        z_sure2, u_sure = r2, ua
+                if old > 0:
+                    z_min2, u_min, z_sure2, u_sure = _nearest_cells(dx, dy, r2, old, q_sure, ca, sa, t, z_min2, u_min,
+                                                                    z_sure2, u_sure)
                 if in_band:
                     n_band += 1
                     if old != 0:
