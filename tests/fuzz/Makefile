@@ -23,13 +23,13 @@ CXX_SHIM  ?= g++
 FUZZ_SECONDS ?= 4
 FUZZ_TIMEOUT ?= 5
 FUZZ_RSS_MB  ?= 1024
-INCLUDES  := -I$(FW)/include -I$(FW)/lib/protocol -I$(FW)/lib/hal -I$(FW)/lib/imu -I$(FW)/lib/gait -I$(FW)/lib/bridge -I$(FW)/lib/rest -I$(FW)/lib/servo
+INCLUDES  := -I$(FW)/include -I$(FW)/lib/protocol -I$(FW)/lib/hal -I$(FW)/lib/imu -I$(FW)/lib/gait -I$(FW)/lib/bridge -I$(FW)/lib/rest
 FUZZ_FLAGS := -std=gnu++17 -g -O1 -Wall -Wextra $(INCLUDES) \
               -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 
-PROTOCOL_SRC := $(FW)/lib/protocol/protocol.cpp $(FW)/lib/protocol/reply.cpp $(FW)/lib/servo/servo.cpp
+PROTOCOL_SRC := $(FW)/lib/protocol/protocol.cpp $(FW)/lib/protocol/reply.cpp
 BRIDGE_SRC   := $(FW)/lib/bridge/bridge.cpp $(FW)/lib/rest/rest_server.cpp $(FW)/lib/hal/hal_host.cpp $(PROTOCOL_SRC)
-HEADERS      := $(wildcard $(FW)/include/*.h $(FW)/lib/protocol/*.h $(FW)/lib/hal/*.h $(FW)/lib/imu/imu.h $(FW)/lib/gait/gait.h $(FW)/lib/bridge/*.h $(FW)/lib/rest/*.h $(FW)/lib/servo/servo.h)
+HEADERS      := $(wildcard $(FW)/include/*.h $(FW)/lib/protocol/*.h $(FW)/lib/hal/*.h $(FW)/lib/imu/imu.h $(FW)/lib/gait/gait.h $(FW)/lib/bridge/*.h $(FW)/lib/rest/*.h)
 
 TARGETS := fuzz_parser fuzz_bridge
 

@@ -1,7 +1,6 @@
 // protocol: parser and line assembly; see protocol.h and docs/protocol.md.
 #include "protocol.h"
 #include "hal.h"
-#include "servo.h"  // the servos' limits: one table, servo.cpp's
 
 struct CommandSpec {
   char name[8];
@@ -24,6 +23,10 @@ static const int8_t ranges[][2] PROGMEM = {
     /* SERVO */ {0, SERVO_COUNT - 1}, {0, 0},
     /* CONSOLE */ {0, 1}};
 static const uint8_t range_first[] PROGMEM = {0, 2, 0, 0, 0, 8, 10};
+
+static const uint16_t servo_us_range[SERVO_COUNT][2] PROGMEM = {
+    {SERVO0_MIN_US, SERVO0_MAX_US}, {SERVO1_MIN_US, SERVO1_MAX_US},
+    {SERVO2_MIN_US, SERVO2_MAX_US}, {SERVO3_MIN_US, SERVO3_MAX_US}};
 
 static bool is_blank(char c) { return c == ' ' || c == '\t'; }
 static bool is_sep(char c) { return c == ',' || c == '/'; }
@@ -122,8 +125,8 @@ uint8_t proto_parse(const char *line, uint8_t len, Command *cmd) {
     int16_t lo = (int8_t)pgm_read_byte(&ranges[first + a][0]);
     int16_t hi = (int8_t)pgm_read_byte(&ranges[first + a][1]);
     if (id == CMD_SERVO && a == 1) {
-      lo = (int16_t)pgm_read_word(&servo_limits[cmd->arg[0]][0]);
-      hi = (int16_t)pgm_read_word(&servo_limits[cmd->arg[0]][1]);
+      lo = (int16_t)pgm_read_word(&servo_us_range[cmd->arg[0]][0]);
+      hi = (int16_t)pgm_read_word(&servo_us_range[cmd->arg[0]][1]);
     }
     if (v < lo || v > hi) return ERR_OUT_OF_RANGE;
   }

@@ -4,7 +4,8 @@
 #include "hal.h"
 #include <string.h>
 
-// Not static: the parser and the ISR's assembly read the limits, the ISR the targets (servo_isr_avr.cpp).
+// Not static: the ISR's assembly reads the limits and the targets (servo_isr_avr.cpp).
+extern const uint16_t servo_limits[SERVO_COUNT][2];
 const uint16_t servo_limits[SERVO_COUNT][2] PROGMEM = {
     {SERVO0_MIN_US, SERVO0_MAX_US},
     {SERVO1_MIN_US, SERVO1_MAX_US},

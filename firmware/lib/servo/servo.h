@@ -18,8 +18,6 @@ bool servo_reached(void);                       // every position equals its tar
 void servo_hold(void);                          // targets := positions (STOP)
 void servo_frame(void);                         // one frame of the ramp (the AVR's ISR does the same in assembly)
 
-// Each servo's {MIN_US, MAX_US} from config.h, in flash (PROGMEM): the one table (the parser's SERVO range, the ISR).
-extern const uint16_t servo_limits[][2];
 uint16_t servo_min_us(uint8_t i);
 uint16_t servo_max_us(uint8_t i);
 uint16_t servo_centre_us(uint8_t i);

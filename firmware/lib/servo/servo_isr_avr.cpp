@@ -56,6 +56,7 @@ static const EdgeIo edge_io[SERVO_COUNT + 1] PROGMEM = {
 // its tick, and the rising store comes 7 cycles after the falling one (rjmp 2, ld 2, or 1, st 2): a pulse
 // is at most its ticks (servo.h).
 extern volatile uint16_t servo_target[SERVO_COUNT];
+extern const uint16_t servo_limits[SERVO_COUNT][2];
 static_assert(HAL_TICKS_PER_US == 2, "the assembly doubles microseconds into ticks");
 static_assert(sizeof(EdgeIo) == 4 && sizeof(st) == 5, "the assembly's offsets");
 #define TICKS_CEIL(cycles) (((cycles) + SERVO_CYCLES_PER_TICK - 1) / SERVO_CYCLES_PER_TICK)
