@@ -50,6 +50,9 @@ def test_sim_writes_pictures_metrics_and_log(tmp_path):
     check_metrics(m, 100, 40)
     for name in ("map.png", "routes.png", "error.png"):
         assert imread(tmp_path / name).shape[0] > 300
+    # the published map in map_server's format beside the best particle's, and its figures in the metrics
+    assert (tmp_path / "published_map.yaml").is_file() and (tmp_path / "published_map.pgm").is_file()
+    assert 0.5 < m["published_map_strict_accuracy"] <= 1.0 and m["published_map_cells_known"] > 0
     # the map shows the walls (orange), both routes (red, blue) and mapped obstacles (black)
     for colour in (WALL_COLOUR, TRUE_COLOUR, EST_COLOUR, "#000000"):
         assert colour_pixels(tmp_path / "map.png", colour) > 50, colour
@@ -202,6 +205,9 @@ def test_sim_through_the_controller_matches_the_slam_experiment(heading_deg, gyr
     np.testing.assert_allclose(np.array(ctl.est_route), r.est_poses)
     assert m["final_error_m"] == pytest.approx(r.metrics["final_error_m"])
     assert m["map_quality"] == pytest.approx(r.metrics["map_accuracy"])
+    # and the published map (slam.publish, rebuilt from the best path and every reading) is the experiment's too
+    np.testing.assert_array_equal(ctl.published_map(), r.published_map)
+    assert m["published_map_strict_accuracy"] == pytest.approx(r.metrics["published_map_strict_accuracy"])
 
 
 def test_gui_refuses_clearly_without_a_display_or_with_bad_options(tmp_path, monkeypatch, capsys):

@@ -66,6 +66,7 @@ class Controller:
         self.est_route: list[np.ndarray] = []
         self.true_route: list[np.ndarray] = []
         self.last_ranges: list = []
+        self.scans: list[np.ndarray] = []  # every update's readings (metres, NaN: no echo), for published_map()
         self.started = False
         self.elapsed_s = 0.0
         self.observers: list = []  # callables(controller) after every step's record (formats.mcaplog.FrameRecorder)
@@ -92,7 +93,7 @@ class Controller:
         self._log("note", text="initial scan")
         ranges, truth = self._scan_and_log()
         self._rest_gyro()
-        self.slam.update(ranges)
+        self._update(ranges)
         self.started = True
         self._record(None, ranges, truth)
         self.elapsed_s += time.monotonic() - t0
@@ -135,9 +136,13 @@ class Controller:
         self._rest_gyro()
         turn = self._measured_turn() if self.gyro and steps == 1 else None
         self._predict(profile, steps, None if turn is None else self.gyro_zero.correct(turn, _duration(reply)))
-        self.slam.update(ranges)
+        self._update(ranges)
         self._record(name, ranges, truth)
         self.elapsed_s += time.monotonic() - t0
+
+    def _update(self, ranges):
+        self.slam.update(ranges)
+        self.scans.append(np.array([np.nan if r is None else r for r in ranges], dtype=float))
 
     def _predict(self, profile, steps, turn):
         for _ in range(steps):
@@ -229,6 +234,18 @@ class Controller:
             m["heading_error_final_rad"] = float(abs(math.remainder(t[-1, 2] - self.est_route[-1][2], 2 * math.pi)))
         m.update(extra)
         return m
+
+    def published_map(self) -> np.ndarray | None:
+        """The map a user gets (slam.publish.rebuild_map): rebuilt from the best particle's path and every
+        reading of the run, as GMapping publishes its map; -1 unknown, 0 free, 1 occupied. None before the first
+        scan. The particles keep localising on their own maps (snapshot().ml_map is the best one's)."""
+        from ..slam.publish import rebuild_map
+        with self._lock:
+            scans = list(self.scans)
+        if not scans:
+            return None
+        path = self.slam.best_path[1:]  # [0] is the prior before the first scan: one pose per update after it
+        return rebuild_map(self.slam.grid, path[-len(scans):], scans, self.slam.beams)
 
     def snapshot(self) -> Snapshot:
         with self._lock:

@@ -351,7 +351,7 @@ class GuiLogic:
     def _finish(self):
         ctl = self.controller
         metrics = ctl.metrics(seed=self.seed, target=self.target_name, source="gui",
-                              **headless.map_metrics(ctl.slam, ctl.walls))
+                              **headless.map_metrics(ctl.slam, ctl.walls, published=ctl.published_map()))
         paths = headless.write_outputs(self.out, ctl, metrics, "gui")
         if self._runlog is not None:
             self._runlog.close()

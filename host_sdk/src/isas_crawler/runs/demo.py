@@ -91,9 +91,8 @@ def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, 
         log.close()
     say("writing the figures …")
     metrics = ctl.metrics(seed=seed, target="twin", source="demo", scene=scene.name, speed=speed,
-                          world=world,
-                          **headless.map_metrics(ctl.slam, scene.walls, scene.start), twin_start_s=round(twin_s, 2),
-                          walk_s=round(walk_s, 2))
+                          world=world, **headless.map_metrics(ctl.slam, scene.walls, scene.start, ctl.published_map()),
+                          twin_start_s=round(twin_s, 2), walk_s=round(walk_s, 2))
     paths = headless.write_outputs(out, ctl, metrics, "demo")
     paths["log"] = out / headless.RUN_LOG
     metrics["files"] = {k: str(v) for k, v in paths.items()}
@@ -114,7 +113,9 @@ def summary(metrics) -> str:
         f"  position error: final {cm(metrics['final_error_m'])}, max {cm(metrics['max_error_m'])}, "
         f"mean {cm(metrics['mean_error_m'])}" + (f"; map cells right {100 * mq:.1f} %" if mq is not None else "")
         + (f", strict {100 * metrics['map_strict_accuracy']:.1f} %" if metrics.get("map_strict_accuracy") is not None
-           else ""),
+           else "")
+        + (f"; published map strict {100 * metrics['published_map_strict_accuracy']:.1f} %"
+           if metrics.get("published_map_strict_accuracy") is not None else ""),
         f"  time: {metrics['total_s']:.0f} s (twin start {metrics['twin_start_s']:.1f} s, "
         f"walk + SLAM {metrics['walk_s']:.0f} s at twin speed ×{metrics['speed']:g})",
         f"  pictures: {f['map']}  {f['routes']}  {f['error']}",

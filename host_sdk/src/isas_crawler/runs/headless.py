@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import CrawlerError
 from ..calibration import default_calibration
 from ..formats.mcaplog import FrameRecorder, write_mcap
-from ..formats.rosmap import write_slam_map
+from ..formats.rosmap import RosMap, write_map, write_slam_map
 from ..readings import ImuReading
 from ..runlog import RunLog, read_runlog, steps as runlog_steps
 from ..sim import Scene, SimCrawler, scene_from_dict
@@ -76,13 +76,18 @@ def record_frames(controller: Controller) -> FrameRecorder:
 
 
 def write_outputs(out_dir, controller: Controller, metrics: dict, title="", records=None) -> dict:
-    """The three PNGs, metrics.json, map.yaml + map.pgm (the best particle's map) and, when the controller had a
+    """The three PNGs, metrics.json, map.yaml + map.pgm (the best particle's map), published_map.yaml + .pgm
+    (Controller.published_map: rebuilt from the best path and every reading) and, when the controller had a
     FrameRecorder (record_frames), run.mcap of the run log's `records` (default: OUT/run.jsonl's); returns the
     paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = save_figures(out, controller.snapshot(), title=title)
     paths["map_yaml"], paths["map_pgm"] = write_slam_map(out, controller.slam.best_log_odds(), controller.slam.grid)
+    published = controller.published_map()
+    if published is not None:  # the map a user gets (slam.publish), in map_server's format beside the particle's
+        paths["published_map_yaml"], paths["published_map_pgm"] = write_map(
+            RosMap.from_ml(published, controller.slam.grid), out / "published_map.yaml")
     recorder = next((o for o in controller.observers if isinstance(o, FrameRecorder)), None)
     if recorder is not None:
         if records is None:
@@ -95,17 +100,20 @@ def write_outputs(out_dir, controller: Controller, metrics: dict, title="", reco
     return paths
 
 
-def map_metrics(slam: FastSLAM, walls, start=None) -> dict:
+def map_metrics(slam: FastSLAM, walls, start=None, published=None) -> dict:
     """The SLAM's map-quality figures (slam.experiment.map_quality) of the best particle's map against the scene
     rasterised on the filter's grid; map_quality is the share of classified cells that are right. With the
     crawler's start, also the strict figure (map_strict_accuracy: a free cell outside the free space the crawler
-    is in is wrong), as the accuracy table judges maps."""
+    is in is wrong), as the accuracy table judges maps. published (Controller.published_map()): the same figures
+    of the published map, as published_map_*."""
     if not walls:
         return {"map_quality": None}
     scene = Scene("walls", [np.asarray(w, float) for w in walls])
     truth = experiment.rasterise(scene, slam.grid)
     inside = experiment.interior(truth, slam.grid, start) if start is not None else None
     m = experiment.map_quality(slam.best_map(), truth, inside)
+    if published is not None:
+        m.update({"published_" + k: v for k, v in experiment.map_quality(published, truth, inside).items()})
     return {"map_quality": m["map_accuracy"], **m}
 
 
@@ -145,7 +153,8 @@ def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_h
             log.close()
     metrics = ctl.metrics(seed=seed, scene=scene.name, target="sim", unknown_heading_deg=unknown_heading_deg,
                           world=crawler.physics.describe(),
-                          wall_s=round(time.monotonic() - t0, 3), **map_metrics(slam, scene.walls, scene.start))
+                          wall_s=round(time.monotonic() - t0, 3),
+                          **map_metrics(slam, scene.walls, scene.start, ctl.published_map()))
     if out is not None and figures:
         metrics["files"] = {k: str(v) for k, v in write_outputs(out, ctl, metrics, title).items()}
         metrics["files"]["log"] = str(Path(out) / RUN_LOG)
@@ -274,7 +283,7 @@ def replay(log_path, particles=1000, seed=0, out=None, likelihood="sonar", calib
     walk(ctl, crawler.motions, progress)
     metrics = ctl.metrics(seed=seed, target="replay", log=str(log_path), scene=scene.name if scene else None,
                           wall_s=round(time.monotonic() - t0, 3),
-                          **map_metrics(slam, walls, scene.start if scene else None))
+                          **map_metrics(slam, walls, scene.start if scene else None, ctl.published_map()))
     if out is not None:
         metrics["files"] = {k: str(v) for k, v in write_outputs(out, ctl, metrics, "replay", records).items()}
         (Path(out) / "metrics.json").write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
