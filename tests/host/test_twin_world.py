@@ -224,11 +224,14 @@ def test_the_physical_twin_walks_as_simcrawler_does_for_the_same_seed(scene, nam
         us = gait.rest_us(cal)
         for k in range(2):  # two motions, each ended by a poll that finds the servos at rest
             frames = gait.commanded_trace(cal.profiles[name].move, us, cal, t0=10.0 * k)
-            world.consume(pulses_of(frames))
-            assert world.servos_moved
-            rest = [(frames[-1][0] + 0.04 + 0.02 * i, frames[-1][1]) for i in range(3)]
-            world.consume(pulses_of(rest))
-            assert not world.servos_moved
+            half = len(frames) // 2
+            world.consume(pulses_of(frames[:half])[:-4])
+            world.consume([])  # a poll with no new frame (a busy host) mid-gait: not a rest
+            assert not world.servos_resting and world.motions == k
+            world.consume(pulses_of(frames[half:]))
+            rest = [(frames[-1][0] + 0.04 + 0.02 * i, frames[-1][1]) for i in range(2)]
+            world.consume(pulses_of(rest))  # three frames unchanged: at rest
+            assert not world.servos_moved and world.servos_resting
             errors.append(world.end_motion())
             us = frames[-1][1]
         assert world.motions == 2

@@ -99,6 +99,10 @@ def imu_raw(yaw_rate=0.0, temp_c=IMU_TEMP_C):
     return (0, 0, IMU_LSB_PER_G, 0, 0, int(gz), int(round((temp_c - 36.53) * 340)))
 
 
+# The servos are at rest (a motion has ended) once no pulse has changed for this long: three servo frames. Within a
+# gait a frame changes every 20 ms (a step whose servos are there takes no time), a ramp's last µs may hide in the
+# dead band for one frame; a poll that finds no new frame at all (a busy host) says nothing.
+MOTION_REST_S = 0.06
 PROFILE_RAD_M = 0.1  # m per rad: how a motion's heading change weighs against its translation (nearest_profile)
 
 
@@ -216,6 +220,8 @@ class World:
         self._thread = None
         self.errors = []
         self.servos_moved = False              # whether the last consume() saw a servo change its pulse
+        self.servos_resting = True             # whether no pulse has changed for MOTION_REST_S of frames
+        self._change_t = -math.inf             # the time of the last frame that changed a pulse
 
     # --- pose and ranges
     @property
@@ -277,7 +283,10 @@ class World:
         self._last_frame = frames[-1]
         if len(frames) < 2:
             return (0.0, 0.0, 0.0)
-        self.servos_moved = any(f[1] != frames[0][1] for f in frames[1:])
+        for a, b in zip(frames, frames[1:]):
+            if b[1] != a[1]:
+                self.servos_moved, self._change_t = True, b[0]
+        self.servos_resting = frames[-1][0] - self._change_t >= MOTION_REST_S - 1e-9
         steps = kinematics.gait_increments(frames, self.calibration)
         dx, dy, dth = kinematics.compose_steps(steps)
         span_s = frames[-1][0] - frames[0][0]
@@ -354,7 +363,7 @@ class World:
         elif self._since_us is None:
             self._since_us = trace.now_us
         moved = self.consume(trace.pulses)
-        if self.walker is not None and self._motion is not None and not self.servos_moved:
+        if self.walker is not None and self._motion is not None and self.servos_resting:
             error = self.end_motion()            # the servos came to rest: the motion's random errors
             if error is not None:
                 moved = tuple(float(v) for v in error)
