@@ -22,8 +22,8 @@ from . import headless
 
 DEFAULT_OUT = Path("out") / "demo"
 DEFAULT_SPEED = 4.0  # rig time / wall time: the ~110-motion route takes about 12 min of robot time
-# The demo predicts with the IMU's turn (Controller(gyro=True)), as the robot can: in the physical twin the
-# same recorded run gave final 2.8 / max 4.2 cm with it and 13.7 / 18.4 cm without (docs/demo.md)
+# The demo predicts with the IMU's turn (Controller(gyro=True)), as the robot can; in crawler sim's physical
+# world it halves the error (docs/demo.md, where one twin run that it did not help is explained too)
 DEFAULT_GYRO = True
 
 

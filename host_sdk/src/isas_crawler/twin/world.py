@@ -367,6 +367,9 @@ class World:
             error = self.end_motion()            # the servos came to rest: the motion's random errors
             if error is not None:
                 moved = tuple(float(v) for v in error)
+                # a whole movement's heading error (a slip: several degrees) played over one poll's frames would
+                # clip at the part's ±250 °/s: it plays as long as the lag allows, still inside the settling
+                self.turn_span_s = max(self.turn_span_s, GYRO_LAG_S)
         if self.sonar is None:
             if moved != (0.0, 0.0, 0.0):
                 self.push_ranges()
