@@ -62,6 +62,18 @@ def twin_process(*options):
         proc.stderr.close()
 
 
+def settled(twin, timeout=30.0):
+    """Wait until the firmware has run past the yaw sum's settling after the last gait: twice the settling
+    (limits.IMU_YAW_SETTLE_MS) in simulated time from now (a MOVE's reply comes at the gait's end). Simulated, not
+    wall time: a loaded machine runs the twin slower than its speed, and a wall-time sleep then reads the sum
+    while it still runs."""
+    end = twin.rig.time_us() + 2 * limits.IMU_YAW_SETTLE_MS * 1000
+    deadline = time.monotonic() + timeout
+    while twin.rig.time_us() < end:
+        assert time.monotonic() < deadline, "the twin's simulated time stopped"
+        time.sleep(0.02)
+
+
 def get(twin, command, auth=AUTH, timeout=30):
     """requests.get of /arduino/<command> on the twin; (status, decoded JSON or None, response)."""
     r = requests.get(f"{twin.url}/arduino/{command}", auth=auth, timeout=timeout)

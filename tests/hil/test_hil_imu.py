@@ -6,7 +6,7 @@ import time
 import pytest
 import requests
 
-from hil_helpers import get, status
+from hil_helpers import get, settled, status
 from isas_crawler import Crawler, kinematics, limits
 
 
@@ -66,17 +66,6 @@ def test_a_resting_twin_feels_gravity(twin):
 
 
 SETTLE_S = limits.IMU_YAW_SETTLE_MS / 1000  # the sum runs on this long after the gait
-
-
-def settled(twin, timeout=30.0):
-    """Wait until the firmware has run past the settling of the last gait: twice the settling in simulated time
-    from now (the MOVE's reply came at the gait's end). Simulated, not wall time: a loaded machine runs the twin
-    slower than its speed, and a wall-time sleep then reads the sum while it still runs."""
-    end = twin.rig.time_us() + 2 * SETTLE_S * 1e6
-    deadline = time.monotonic() + timeout
-    while twin.rig.time_us() < end:
-        assert time.monotonic() < deadline, "the twin's simulated time stopped"
-        time.sleep(0.02)
 
 
 def test_imu_yaw_sums_the_z_rate_while_the_gait_runs(clean):

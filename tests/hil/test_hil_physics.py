@@ -1,10 +1,9 @@
 """The twin's physical world (issue 13): each ping's echo comes from the same HC-SR04 acoustics as SimCrawler's,
 through the rig's per-ping echo queue and the real firmware; its walk has the walking errors."""
 
-import time
-
 import numpy as np
 
+from hil_helpers import settled
 from isas_crawler import sim
 from isas_crawler.physics import Physics
 from isas_crawler.robot import Crawler
@@ -105,7 +104,7 @@ def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_tw
             before = twin.world.true_pose[2]
             result = crawler.walk(name)
             true_turn = float(kinematics.wrap(twin.world.wait_idle()[2] - before))
-            time.sleep(2 * limits.IMU_YAW_SETTLE_MS / 1000 / max(twin.speed, 0.5))
+            settled(twin)
             summed = crawler.imu().turn
             span = result.duration + limits.IMU_YAW_SETTLE_MS / 1000
             expected = true_turn * (1 + gyro.scale) + gyro.offset * span  # SimCrawler's sum, without the wander
