@@ -67,6 +67,7 @@ class Controller:
         self.true_route: list[np.ndarray] = []
         self.last_ranges: list = []
         self.scans: list[np.ndarray] = []  # every update's readings (metres, NaN: no echo), for published_map()
+        self._published = None  # (updates, map): published_map() is rebuilt once per update, not per caller
         self.started = False
         self.elapsed_s = 0.0
         self.observers: list = []  # callables(controller) after every step's record (formats.mcaplog.FrameRecorder)
@@ -244,8 +245,10 @@ class Controller:
             scans = list(self.scans)
         if not scans:
             return None
-        path = self.slam.best_path[1:]  # [0] is the prior before the first scan: one pose per update after it
-        return rebuild_map(self.slam.grid, path[-len(scans):], scans, self.slam.beams)
+        if self._published is None or self._published[0] != len(scans):  # the path changes only with an update
+            path = self.slam.best_path[1:]  # [0] is the prior before the first scan: one pose per update after it
+            self._published = (len(scans), rebuild_map(self.slam.grid, path[-len(scans):], scans, self.slam.beams))
+        return self._published[1]
 
     def snapshot(self) -> Snapshot:
         with self._lock:
