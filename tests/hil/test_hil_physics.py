@@ -135,3 +135,53 @@ def test_the_physical_twin_walks_as_simcrawler_for_the_same_seed(fresh_twin):
         assert twin.world.motions == 3  # one motion a MOVE: a gait never rests the servos halfway
     finally:
         crawler.close()
+
+
+def test_the_sdk_follows_a_drifting_gyro_offset_through_the_firmware(fresh_twin):
+    """A board warming at a steady pace (physics.GyroErrors.offset_drift: 0.01 °/s more every second of simulated
+    time, scans and waits included) in the rig's MPU-6050: in the Controller's order (MOVE, scan, the rest's IMU
+    reads, then the firmware's yaw sum), GyroZero's mean of the rests either side of each MOVE takes off the offset
+    the sum held, to the scaled true turn; the mean of many rests (the SDK's estimate through session 7) lags the
+    drift by more than half a degree a gait."""
+    from isas_crawler import kinematics, limits
+    from isas_crawler.motion_model import GYRO_REST_READS, GyroZero
+    from isas_crawler.physics import GyroErrors
+    drift = np.radians(0.01)
+    twin = fresh_twin(seed=8, physics=Physics(gyro=GyroErrors(offset_walk=0.0, offset_drift=drift)))
+    gyro = twin.world.gyro
+    crawler = Crawler.connect(twin.url, password="arduino", timeout=30)
+    rows = []
+    try:
+        zero, slow = GyroZero(), GyroZero(window=20 * GYRO_REST_READS)
+
+        def rest():
+            t = twin.rig.time_us()
+            for _ in range(GYRO_REST_READS):
+                reading = crawler.imu()
+                zero.rest(reading)
+                slow.rest(reading)
+            return 0.5 * (t + twin.rig.time_us()) * 1e-6
+
+        rested = rest()
+        for name in ("forward", "turn_left", "forward", "forward", "turn_right", "forward"):
+            before = twin.world.true_pose[2]
+            started = twin.rig.time_us() * 1e-6
+            result = crawler.walk(name)
+            true_turn = float(kinematics.wrap(twin.world.wait_idle()[2] - before))
+            crawler.scan(readings=10)
+            settled(twin)
+            rested_before, rested = rested, rest()
+            summed = crawler.imu().turn
+            span = result.duration + limits.IMU_YAW_SETTLE_MS / 1000
+            scaled = true_turn * (1 + gyro.scale)
+            corrected, lagging = zero.correct(summed, result.duration), slow.correct(summed, result.duration)
+            rows.append((name, np.degrees([true_turn, summed, corrected, lagging])))
+            # left: the reads' noise (4 sigma of the mean), the sum's samples, and the drift between the middle of
+            # the two rests and the middle of the MOVE's sum (the scan comes between the MOVE and the second rest)
+            off_centre = abs(0.5 * (rested_before + rested) - (started + 0.5 * span))
+            left = (4 * GyroErrors().sample_sigma * (span / np.sqrt(zero.n) + np.sqrt(0.01 * span))
+                    + drift * off_centre * span)
+            assert abs(corrected - scaled) < np.radians(0.15) + 0.02 * abs(true_turn) + left, rows
+        assert abs(lagging - scaled) > np.radians(0.5), rows
+    finally:
+        crawler.close()

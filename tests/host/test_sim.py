@@ -319,15 +319,42 @@ def test_sim_imu_reply_carries_the_measured_turn_and_older_replies_have_none():
     assert ImuReading.from_reply(old).turn is None  # a firmware before the yaw sum
 
 
-def test_the_sdk_reads_the_gyro_offset_at_rest_and_takes_it_off_each_turn():
+def test_the_sdk_follows_a_drifting_gyro_offset_with_the_rests_either_side_of_each_movement():
+    """A board warming at a steady pace (physics.GyroErrors.offset_drift, 0.01 °/s a second: 0.6 °/s a minute)
+    moves the zero rate by 0.05 °/s over each gait: GyroZero's mean of the rests before and after a movement is
+    its offset over the movement, so every corrected turn is the scaled true turn within the reads' noise;
+    a mean over many rests (the estimate through session 7) lags the drift by a growing share."""
     from isas_crawler.motion_model import GYRO_REST_READS, GyroZero
+    from isas_crawler.physics import GyroErrors, Physics
+    drifting = Physics(gyro=GyroErrors(offset_walk=0.0, offset_drift=math.radians(0.01)))
+    c = sim.SimCrawler(sim.load_scene(sim.default_scene_path()), seed=3, physics=drifting)
+    zero, slow = GyroZero(), GyroZero(window=20 * GYRO_REST_READS)
+    sigma = drifting.gyro.sample_sigma
+    lag = []
+    for name in ["forward"] * 8 + ["turn_left"] * 2:
+        before = c.true_pose[2]
+        moved = c.walk(name)
+        true_turn = (c.true_pose[2] - before + math.pi) % (2 * math.pi) - math.pi
+        for _ in range(GYRO_REST_READS):
+            reading = c.imu()
+            zero.rest(reading)
+            slow.rest(reading)
+        summed, span = c.imu().turn, moved.duration + 0.3
+        left = 4 * sigma / math.sqrt(zero.n) * span + 4 * sigma * math.sqrt(0.01 * span)  # reads, sum's samples
+        assert abs(zero.correct(summed, moved.duration) - true_turn * (1 + c.gyro.scale)) < left + math.radians(0.01)
+        lag.append(slow.correct(summed, moved.duration) - true_turn * (1 + c.gyro.scale))
+    assert min(abs(v) for v in lag[-3:]) > math.radians(0.5)  # the long mean: 0.5° a gait and more behind
+
+
+def test_the_sdk_reads_the_gyro_offset_at_rest_and_takes_it_off_each_turn():
+    from isas_crawler.motion_model import GYRO_REST_READS, GYRO_ZERO_WINDOW, GyroZero
     s = sim.load_scene(sim.default_scene_path())
     c = sim.SimCrawler(s, seed=10, gyro_sigma=0.0)
     assert abs(c.gyro.offset) > math.radians(0.3)  # this run's part is well off zero
     zero = GyroZero()
     for _ in range(4 * GYRO_REST_READS):
         zero.rest(c.imu())  # at rest: the IMU's z rate is the offset and its noise (0.2 °/s a read)
-    assert zero.rate == pytest.approx(c.gyro.offset, abs=4 * math.radians(0.2) / math.sqrt(4 * GYRO_REST_READS))
+    assert zero.rate == pytest.approx(c.gyro.offset, abs=4 * math.radians(0.2) / math.sqrt(zero.n))
     before = c.true_pose[2]
     result = c.walk("turn_left")
     true_turn = (c.true_pose[2] - before + math.pi) % (2 * math.pi) - math.pi
@@ -335,10 +362,17 @@ def test_the_sdk_reads_the_gyro_offset_at_rest_and_takes_it_off_each_turn():
     assert abs(raw - true_turn) > math.radians(1.0)  # the firmware's sum holds the offset over gait and settling
     corrected = zero.correct(raw, result.duration)
     assert corrected == pytest.approx(true_turn * (1 + c.gyro.scale), abs=math.radians(0.4))
-    # the estimate follows a wander: an exponential mean over the last window of reads
-    z = GyroZero(window=50)
-    for v in [0.0] * 200 + [0.01] * 200:
+    # the estimate follows a wander: the mean of the last window of reads, by default the rests either side of
+    # a movement (GYRO_ZERO_WINDOW rests of GYRO_REST_READS reads), nothing older
+    z = GyroZero()
+    assert z.window == GYRO_ZERO_WINDOW * GYRO_REST_READS == 10
+    for v in [0.0] * 200 + [0.01] * GYRO_REST_READS:
         z.rest(v)
-    assert z.rate == pytest.approx(0.01, rel=0.03)  # e^-4 of the old value left
+    assert z.n == 10 and z.rate == pytest.approx(0.005)  # the rest before a movement and the one after it
+    for v in [0.01] * GYRO_REST_READS:
+        z.rest(v)
+    assert z.rate == pytest.approx(0.01)
+    with pytest.raises(ValueError, match="window"):
+        GyroZero(window=0)
     with pytest.raises(ValueError, match="finite"):
         z.rest(math.nan)

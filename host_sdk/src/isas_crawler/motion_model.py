@@ -5,6 +5,7 @@ filter and per movement by the simulated crawler; both go through `sample_motion
 """
 from __future__ import annotations
 
+import collections
 import math
 
 import numpy as np
@@ -23,7 +24,7 @@ from .limits import IMU_YAW_SETTLE_MS
 GYRO_TURN_SIGMA = math.radians(0.3)
 GYRO_STREAM = 11  # the gyro's noise: random stream [seed, GYRO_STREAM], apart from the world's motion draws
 GYRO_REST_READS = 5  # IMU reads at rest after each scan, for the gyro's zero rate (GyroZero)
-GYRO_ZERO_WINDOW = 20  # rests: the zero rate is the mean of about this many, so it follows a slow wander
+GYRO_ZERO_WINDOW = 2  # rests: a movement's zero rate is the mean of the reads at the rests just before and after it
 
 
 class GyroZero:
@@ -32,26 +33,35 @@ class GyroZero:
     The MPU-6050's zero-rate output is up to ±20 °/s off (its datasheet), and the firmware sums the raw z rate
     over a MOVE and IMU_YAW_SETTLE_MS past it: uncorrected, a 1 °/s offset adds 4° to every 4 s gait. The crawler
     stands still while it scans, so the z rate the IMU reports then is the offset (plus noise): `rest(reading)`
-    takes one IMU reading at rest (readings.ImuReading), the estimate is their mean, weighted towards the last
-    GYRO_ZERO_WINDOW rests' reads (an exponential mean once that many have come, so a slow wander of the offset,
-    the board warming, is followed); `correct(turn, duration)` takes the offset's integral over the movement's
-    duration and its settling off the measured turn. What is left (the estimate's error, the scale error) is the
-    motion model's GYRO_TURN_SIGMA."""
+    takes one IMU reading at rest (readings.ImuReading, or a z rate in rad/s). The offset also wanders with time
+    (the board warms; its pace is the part's and the run's, not known to the SDK), so the estimate is the mean of
+    the last `window` reads only, by default GYRO_ZERO_WINDOW rests' worth: the rest before the movement and the
+    one after it, read before its turn (Controller: scan, rest, then the turn), like a zero-velocity update on
+    either side. `correct(turn, duration)` takes that offset's integral over the movement's duration and its
+    settling off the measured turn. What is left (the reads' noise, the wander within the movement, the scale
+    error) is the motion model's GYRO_TURN_SIGMA. (Through session 7 the estimate was an exponential mean over 20
+    rests: in the twin's physical world, whose offset wanders over the whole simulated time, it lagged the
+    wander by some 0.1 °/s and the demo's heading by 9° over the route: docs/twin.md.)"""
 
     def __init__(self, window: int = GYRO_ZERO_WINDOW * GYRO_REST_READS):
         if int(window) < 1:
             raise ValueError(f"window must be >= 1 reading, got {window!r}")
         self.window = int(window)
-        self.n = 0
+        self._reads = collections.deque(maxlen=self.window)
         self.rate = 0.0  # rad/s: the offset's estimate (0 until a reading came)
+
+    @property
+    def n(self) -> int:
+        """How many reads the estimate is the mean of (at most window)."""
+        return len(self._reads)
 
     def rest(self, reading) -> None:
         """One IMU reading taken at rest (an ImuReading, or a z rate in rad/s)."""
         gz = float(reading.gyro[2]) if hasattr(reading, "gyro") else float(reading)
         if not math.isfinite(gz):
             raise ValueError(f"the z rate must be finite, got {gz!r}")
-        self.n += 1
-        self.rate += (gz - self.rate) / min(self.n, self.window)
+        self._reads.append(gz)
+        self.rate = math.fsum(self._reads) / len(self._reads)
 
     def correct(self, turn: float, duration_s: float) -> float:
         """The movement's turn (rad) less the offset over the time the firmware summed it (the MOVE's duration s

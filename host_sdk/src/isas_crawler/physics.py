@@ -44,6 +44,7 @@ class GyroErrors:
     world's gyro). The twin plays the same model per sample in the rig's MPU-6050 (rig `gyro_errors`)."""
     offset_sigma: float = math.radians(1.0)  # rad/s: the part's ZRO, N(0, σ) a run (typical parts, not the ±20 max)
     offset_walk: float = math.radians(0.002)  # rad/s per √s: the ZRO's wander (warming)
+    offset_drift: float = 0.0  # rad/s per s: a steady drift of the ZRO on top (a board warming at a steady pace)
     scale_sigma: float = 0.01  # the run's scale error, 1 + N(0, σ)
     noise_density: float = math.radians(0.005)  # rad/s/√Hz: the rate noise's spectral density (datasheet)
     bandwidth_hz: float = 256.0  # the DLPF's bandwidth at DLPF_CFG 0, the firmware's (reset) setting
@@ -77,7 +78,8 @@ class Gyro:
         """Let duration_s pass: the offset walks on. Returns the offset's integral over that time (rad)."""
         if self.errors is None or duration_s <= 0:
             return 0.0
-        walked = self.offset + self.errors.offset_walk * math.sqrt(duration_s) * float(self.rng.normal())
+        walked = (self.offset + self.errors.offset_drift * duration_s
+                  + self.errors.offset_walk * math.sqrt(duration_s) * float(self.rng.normal()))
         integral = 0.5 * (self.offset + walked) * duration_s
         self.offset = walked
         return integral
