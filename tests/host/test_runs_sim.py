@@ -255,15 +255,26 @@ def test_replay_with_the_gyro_reproduces_a_gyro_run_and_refuses_a_log_without_it
     from isas_crawler.cli import main
 
     gyro_out, plain_out = tmp_path / "gyro", tmp_path / "plain"
-    assert main(["sim", "--steps", "20", "--particles", "60", "--gyro", "--out", str(gyro_out)]) == 0
-    assert main(["replay", str(gyro_out / "run.jsonl"), "--particles", "60", "--gyro",
-                 "--out", str(tmp_path / "r1")]) == 0
+    # crawler sim uses the gyro by default, as crawler demo does (runs.headless.DEFAULT_GYRO)
+    assert main(["sim", "--steps", "20", "--particles", "60", "--out", str(gyro_out)]) == 0
+    assert "gyro" in capsys.readouterr().err
     a = json.loads((gyro_out / "metrics.json").read_text())
-    b = json.loads((tmp_path / "r1" / "metrics.json").read_text())
-    for k in ("steps", "final_error_m", "max_error_m", "mean_error_m", "map_quality"):
-        assert a[k] == pytest.approx(b[k]), k
-    assert b["gyro"] is True
-    assert main(["sim", "--steps", "5", "--particles", "20", "--out", str(plain_out)]) == 0
-    capsys.readouterr()
+    assert a["gyro"] is True
+    # replay takes the gyro as the logged run did, unless told otherwise
+    for args, out in ((["--gyro"], "r1"), ([], "r0")):
+        assert main(["replay", str(gyro_out / "run.jsonl"), "--particles", "60", *args,
+                     "--out", str(tmp_path / out)]) == 0
+        b = json.loads((tmp_path / out / "metrics.json").read_text())
+        for k in ("steps", "final_error_m", "max_error_m", "mean_error_m", "map_quality"):
+            assert a[k] == pytest.approx(b[k]), (out, k)
+        assert b["gyro"] is True
+    assert main(["replay", str(gyro_out / "run.jsonl"), "--particles", "60", "--no-gyro",
+                 "--out", str(tmp_path / "r3")]) == 0
+    assert json.loads((tmp_path / "r3" / "metrics.json").read_text())["gyro"] is False
+    assert main(["sim", "--steps", "5", "--particles", "20", "--no-gyro", "--out", str(plain_out)]) == 0
+    assert ", no gyro" in capsys.readouterr().err
+    assert json.loads((plain_out / "metrics.json").read_text())["gyro"] is False
+    assert main(["replay", str(plain_out / "run.jsonl"), "--out", str(tmp_path / "r4")]) == 0
+    assert json.loads((tmp_path / "r4" / "metrics.json").read_text())["gyro"] is False
     assert main(["replay", str(plain_out / "run.jsonl"), "--gyro", "--out", str(tmp_path / "r2")]) == 2
     assert "recorded without --gyro" in capsys.readouterr().err

@@ -34,8 +34,10 @@ def register(subparsers):
                    help="particle weights: the sonar range likelihood or the report's 1/(1+MSE) heuristic")
     p.add_argument("--unknown-heading", type=float, metavar="DEG",
                    help="the true start heading is off by up to ±DEG (seeded) and the filter starts uncertain")
-    p.add_argument("--gyro", action="store_true",
-                   help="each step's prediction also gets the IMU's summed z rate over the MOVE (docs/slam.md)")
+    p.add_argument("--gyro", action=argparse.BooleanOptionalAction, default=None,
+                   help="each step's prediction also gets the IMU's summed z rate over the MOVE, less the offset "
+                        "read at rest (docs/slam.md; default on, as in crawler demo: the robot has the IMU; "
+                        "--no-gyro: the sonar and the gait alone, the report's experiment)")
     p.add_argument("--out", metavar="DIR", default="out/sim", help="output directory (default out/sim)")
     add_physics_options(p)
     p.set_defaults(func=main_sim)
@@ -48,7 +50,8 @@ def register(subparsers):
     p.add_argument("--particles", type=int, default=1000, metavar="N", help="particles (default 1000)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the filter (default 0)")
     p.add_argument("--likelihood", choices=("sonar", "heuristic"), default="sonar")
-    p.add_argument("--gyro", action="store_true", help="predict with the IMU turns the log holds (a --gyro run)")
+    p.add_argument("--gyro", action=argparse.BooleanOptionalAction, default=None,
+                   help="predict with the IMU turns the log holds (default: as the logged run did)")
     p.add_argument("--out", metavar="DIR", default="out/replay", help="output directory (default out/replay)")
     p.set_defaults(func=main_replay)
 
@@ -132,9 +135,12 @@ def main_sim(args) -> int:
         physics = physics_from_options(args.ideal, args.physics_off)
     except ValueError as e:
         return fail("sim", e)
+    from .headless import DEFAULT_GYRO
+    if args.gyro is None:
+        args.gyro = DEFAULT_GYRO
     out = Path(args.out)
     print(f"sim: scene {scene_path}, {route_desc}, {args.particles} particles, likelihood {args.likelihood}, "
-          f"{physics.describe()} world" + (", gyro" if args.gyro else ""), file=sys.stderr)
+          f"{physics.describe()} world" + (", gyro" if args.gyro else ", no gyro"), file=sys.stderr)
     if args.seeds:
         with progress_bar(5 * args.seeds, "sim seeds", unit="run") as bar:
             try:

@@ -22,9 +22,7 @@ from . import headless
 
 DEFAULT_OUT = Path("out") / "demo"
 DEFAULT_SPEED = 4.0  # rig time / wall time: the ~110-motion route takes about 12 min of robot time
-# The demo predicts with the IMU's turn (Controller(gyro=True)), as the robot can; in crawler sim's physical
-# world it halves the error (docs/demo.md, where one twin run that it did not help is explained too)
-DEFAULT_GYRO = True
+DEFAULT_GYRO = headless.DEFAULT_GYRO  # the demo predicts with the IMU's turn, as crawler sim does (headless.py)
 
 
 def default_route_path(scene_path) -> Path:
