@@ -4,8 +4,6 @@
 #include "hal.h"
 #include "bridge.h"
 
-#define NO_CLIENT (-1)
-
 static ExecFn exec_fn;
 static DeferredFn done_fn;
 static bool listening;
@@ -14,8 +12,10 @@ static uint16_t next_start_ms;  // NOTE: compared signed: at most BRIDGE_RESTART
 // NOTE: 16-bit, as every span measured from them stays far below 65 s; a wrapped one at worst waits
 // one more poll or keepalive period.
 static uint16_t last_accept_ms, client_since_ms, keepalive_ms;
-static int16_t client;        // being read (rest_init: NO_CLIENT)
-static int16_t move_client;   // waiting for a deferred reply
+// NOTE: a socket id is one byte (0..255, all valid), so "none" is a flag of its own: one byte to test, not two.
+static bool have_client, have_move;
+static uint8_t client;        // being read (while have_client)
+static uint8_t move_client;   // waiting for a deferred reply (while have_move)
 static LineBuffer line;
 static char out[REST_REPLY_MAX];
 
@@ -23,7 +23,7 @@ void rest_init(ExecFn exec, DeferredFn done) {
   exec_fn = exec;
   done_fn = done;
   listening = false;
-  client = move_client = NO_CLIENT;
+  have_client = have_move = false;
   backoff = false;
 }
 
@@ -32,8 +32,8 @@ bool rest_listening(void) { return listening && bridge_up(); }
 // NOTE: out of line: inlined by LTO it made the firmware larger (a noinline sweep, docs/firmware.md).
 static __attribute__((noinline)) void drop_clients(void) {
   listening = false;
-  client = NO_CLIENT;
-  move_client = NO_CLIENT;
+  have_client = false;
+  have_move = false;
 }
 
 // "Status: NNN\r\nContent-Type: application/json\r\n\r\n" always has this length (3-digit status).
@@ -42,8 +42,8 @@ static __attribute__((noinline)) void drop_clients(void) {
 // Executes the finished line of the current client and answers it: the body is formatted behind
 // room for the header, which is written in front once the status is known.
 static void answer(uint8_t state) {
-  uint8_t id = (uint8_t)client;
-  client = NO_CLIENT;
+  uint8_t id = client;
+  have_client = false;
   Reply r;
   reply_init(&r, out + HEADER_LEN, sizeof out - HEADER_LEN);
   uint16_t status = exec_fn(ORIGIN_REST, &line, state, &r);
@@ -53,6 +53,7 @@ static void answer(uint8_t state) {
   if (status == EXEC_DEFERRED) {
     if (bridge_write(id, out, len)) {
       move_client = id;
+      have_move = true;
       keepalive_ms = (uint16_t)hal_millis();
     }
     return;
@@ -61,25 +62,24 @@ static void answer(uint8_t state) {
 }
 
 static void serve_deferred(void) {
-  if (move_client == NO_CLIENT) return;
+  if (!have_move) return;
   Reply r;
   reply_init(&r, out, sizeof out);
   if (done_fn(&r)) {
-    uint8_t id = (uint8_t)move_client;
-    move_client = NO_CLIENT;
-    if (bridge_write(id, r.buf, r.len)) bridge_close(id);
+    have_move = false;
+    if (bridge_write(move_client, r.buf, r.len)) bridge_close(move_client);
     return;
   }
   uint16_t now = (uint16_t)hal_millis();
   if ((uint16_t)(now - keepalive_ms) >= BRIDGE_KEEPALIVE_MS) {
     keepalive_ms = now;
-    if (!bridge_write((uint8_t)move_client, " ", 1)) move_client = NO_CLIENT;
+    if (!bridge_write(move_client, " ", 1)) have_move = false;
   }
 }
 
 static void serve_client(void) {
   uint8_t buf[BRIDGE_RX_MAX];
-  int16_t n = bridge_read((uint8_t)client, buf, sizeof buf);
+  int16_t n = bridge_read(client, buf, sizeof buf);
   if (n < 0) return;
   for (int16_t i = 0; i < n; i++) {
     uint8_t st = line_feed(&line, buf[i]);
@@ -89,10 +89,10 @@ static void serve_client(void) {
     }
   }
   if (n == 0) {
-    if (bridge_connected((uint8_t)client) == 0 ||
+    if (bridge_connected(client) == 0 ||
         (uint16_t)((uint16_t)hal_millis() - client_since_ms) >= BRIDGE_CLIENT_TIMEOUT_MS) {
-      bridge_close((uint8_t)client);  // gone, or never sent its line
-      client = NO_CLIENT;
+      bridge_close(client);  // gone, or never sent its line
+      have_client = false;
     }
   }
 }
@@ -119,13 +119,14 @@ void rest_poll(void) {
     }
   }
   serve_deferred();
-  if (client != NO_CLIENT) {
+  if (have_client) {
     serve_client();
   } else if ((uint16_t)(now - last_accept_ms) >= BRIDGE_POLL_MS) {
     last_accept_ms = now;
     int16_t id = bridge_accept();
     if (id >= 0) {
-      client = id;
+      client = (uint8_t)id;
+      have_client = true;
       client_since_ms = (uint16_t)hal_millis();
       line_reset(&line);
     }
