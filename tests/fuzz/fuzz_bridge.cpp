@@ -79,7 +79,7 @@ static uint16_t exec(uint8_t origin, const LineBuffer *line, uint8_t state, Repl
   if (line->len > LINE_MAX) fail("exec: line longer than LINE_MAX");
   if (state != LINE_READY && state != LINE_ERROR) fail("exec: line not finished");
   Command cmd;
-  uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, line->len, &cmd);
+  uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, &cmd);
   if (trace) fprintf(stderr, "fuzz_bridge: exec [%.*s] -> error %u\n", (int)line->len, line->buf, err);
   if (!err && cmd.id == CMD_MOVE && deferred_polls < 0) {
     deferred_polls = 1 + cmd.arg[5];

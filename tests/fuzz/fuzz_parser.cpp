@@ -7,8 +7,8 @@
 //     line_too_long / bad_character;
 //   - if it is a command, mean the same command again when written back in each of the separator spellings the
 //     grammar makes equal (docs/protocol.md, "Requests"): "WORD,a,b", "word/a/b/", "WORD a b", " WORD , a , b ".
-// proto_parse() is also given the raw input directly (every byte value, any length up to 255), in a heap
-// buffer of exactly that size, so that a read past its end is caught.
+// proto_parse() is also given the raw input directly (every byte value, any length up to 255; a NUL ends it), in
+// a heap buffer of exactly that size and its NUL, so that a read past its end is caught.
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -22,9 +22,13 @@ static void fail(const char *what, const std::string &line) {
   abort();
 }
 
+// proto_parse takes the line NUL-terminated, as line_feed leaves it: the text and its NUL in a heap buffer of
+// exactly that size, so that ASan sees any read beyond. (A NUL inside the raw input ends the line there.)
 static uint8_t parse_exact(const std::string &s, Command *cmd) {
-  std::vector<char> heap(s.begin(), s.end());  // exactly s.size() bytes: ASan sees any read beyond
-  return proto_parse(heap.data(), (uint8_t)heap.size(), cmd);
+  std::vector<char> heap(s.begin(), s.end());
+  heap.push_back(0);
+  heap.shrink_to_fit();
+  return proto_parse(heap.data(), cmd);
 }
 
 // The command written back with sep between its fields (and lead/tail around the line).

@@ -28,7 +28,7 @@ extern "C" int fw_describe(const uint8_t *bytes, size_t n, char *out, size_t cap
     len = (size_t)snprintf(text, sizeof text, "!%s", error_name(lb.error, name, sizeof name));
   } else if (lb.len > 0) {  // console_poll() ignores a line of zero bytes
     Command cmd;
-    uint8_t err = proto_parse(lb.buf, lb.len, &cmd);
+    uint8_t err = proto_parse(lb.buf, &cmd);
     if (err) {
       len = (size_t)snprintf(text, sizeof text, "!%s", error_name(err, name, sizeof name));
     } else {

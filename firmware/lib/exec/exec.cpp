@@ -121,7 +121,7 @@ static_assert(sizeof rows / sizeof rows[0] == CMD_CONSOLE, "one row per command 
 
 uint16_t exec_line(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r) {
   Command cmd;  // NOTE: proto_parse clears it
-  uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, line->len, &cmd);
+  uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, &cmd);
   if (!err) {
     const Row *row = &rows[cmd.id - 1];
     if (gait_running() && !pgm_read_byte(&row->while_moving)) err = ERR_BUSY;

@@ -19,8 +19,9 @@ struct Command {
   int16_t arg[PROTO_MAX_ARGS];    // defaults filled in; magnitudes over 32767 saturate (all out of range)
 };
 
-// Parses one line (without its terminator). Returns ERR_NONE and fills cmd, or an error code.
-uint8_t proto_parse(const char *line, uint8_t len, Command *cmd);
+// Parses one line (without its terminator, NUL-terminated as line_feed leaves it in LineBuffer.buf; line_feed
+// refuses a NUL inside a line). Returns ERR_NONE and fills cmd, or an error code.
+uint8_t proto_parse(const char *line, Command *cmd);
 const char *proto_command_name(uint8_t id);  // "US", "MOVE", ... (host tests, RAM string)
 
 // Line assembly: feed bytes; LINE_READY when a line ends (text in buf, len bytes, NUL added),

@@ -15,7 +15,7 @@ static uint16_t test_exec(uint8_t origin, const LineBuffer *line, uint8_t state,
   EXPECT_EQ(origin, ORIGIN_REST);
   executed++;
   Command cmd;
-  uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, line->len, &cmd);
+  uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, &cmd);
   if (!err && moving && cmd.id == CMD_MOVE) err = ERR_BUSY;
   if (err) {
     reply_error(r, err);

@@ -11,7 +11,7 @@ inline void check_finished_line(const LineBuffer &lb, uint8_t st, bool *parsed) 
   ASSERT_LE(lb.len, LINE_MAX);
   if (st == LINE_READY) {
     Command cmd;
-    uint8_t e = proto_parse(lb.buf, lb.len, &cmd);
+    uint8_t e = proto_parse(lb.buf, &cmd);
     ASSERT_LE(e, ERROR_COUNT);
     if (e == ERR_NONE) {
       ASSERT_NE(cmd.id, CMD_NONE);

@@ -7,7 +7,7 @@
 #include "protocol.h"
 #include "reply.h"
 
-static uint8_t parse(const std::string &s, Command *cmd) { return proto_parse(s.data(), (uint8_t)s.size(), cmd); }
+static uint8_t parse(const std::string &s, Command *cmd) { return proto_parse(s.c_str(), cmd); }
 
 struct Bound {
   const char *prefix;  // command with the arguments before the one under test
@@ -125,7 +125,7 @@ TEST(Lines, CarriageReturnOnlyBeforeTheLineFeed) {
   EXPECT_EQ(feed(&lb, "\n"), LINE_READY);  // empty: the consoles ignore it
   EXPECT_EQ(lb.len, 0);
   Command cmd;
-  EXPECT_EQ(proto_parse(lb.buf, lb.len, &cmd), ERR_EMPTY_COMMAND);
+  EXPECT_EQ(proto_parse(lb.buf, &cmd), ERR_EMPTY_COMMAND);
 }
 
 TEST(Lines, BadBytesAndTooLongTogether) {

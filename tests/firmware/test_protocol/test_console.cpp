@@ -22,7 +22,7 @@ static void write_bytes(const uint8_t *b, uint16_t n) {
 static uint16_t exec_echo(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r) {
   EXPECT_EQ(origin, ORIGIN_USB);
   Command cmd;
-  uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, line->len, &cmd);
+  uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, &cmd);
   if (err) {
     reply_error(r, err);
     return error_http(err);

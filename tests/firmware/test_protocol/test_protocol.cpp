@@ -20,7 +20,7 @@ static std::string run_line(const std::string &text) {
   if (st == LINE_ERROR) return std::string("!") + error_name(lb.error, name, sizeof name);
   EXPECT_EQ(st, LINE_READY);
   Command cmd;
-  uint8_t err = proto_parse(lb.buf, lb.len, &cmd);
+  uint8_t err = proto_parse(lb.buf, &cmd);
   if (err) return std::string("!") + error_name(err, name, sizeof name);
   std::ostringstream out;
   out << proto_command_name(cmd.id);
