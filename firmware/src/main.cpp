@@ -31,6 +31,8 @@ static bool rest_move_done(Reply *r) {
   return true;
 }
 
+// NOTE: every *_init runs once, here, on the state the C runtime cleared: they set only what does not start at zero
+// (hal.h, HAL_ZERO_AGAIN).
 static void start(void) {
   servo_init();
   imu_init();

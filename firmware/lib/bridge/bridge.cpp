@@ -33,10 +33,7 @@ uint16_t bridge_crc(const uint8_t *p, uint16_t n, uint16_t crc) {
 
 void bridge_init(void) {
   hal_uart_begin(BRIDGE_BAUD);
-  up = false;
-  index_ = 0;
-  started_once = false;
-  stats = BridgeStats();
+  HAL_ZERO_AGAIN(up = false; index_ = 0; started_once = false; stats = BridgeStats();)
 }
 
 void bridge_set_idle(void (*fn)(void)) { idle_fn = fn; }
@@ -70,8 +67,11 @@ static int16_t recv(uint16_t timeout_ms) {
 // The running CRC of the packet being sent, then of the reply being read (never both at once).
 static uint16_t crc_;
 
+// NOTE: out of line: the load and store of crc_ once, not in put and get each.
+static __attribute__((noinline)) void crc_add(uint8_t b) { crc_ = bridge_crc_update(crc_, b); }
+
 static void put(uint8_t b) {
-  crc_ = bridge_crc_update(crc_, b);
+  crc_add(b);
   hal_uart_put(b);
 }
 
@@ -94,7 +94,7 @@ static __attribute__((noinline)) void send(uint8_t idx, const uint8_t *a, uint16
 // One reply byte, added to the running CRC.
 static int16_t get(uint16_t timeout_ms) {
   int16_t c = recv(timeout_ms);
-  if (c >= 0) crc_ = bridge_crc_update(crc_, (uint8_t)c);
+  if (c >= 0) crc_add((uint8_t)c);
   return c;
 }
 

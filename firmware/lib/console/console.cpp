@@ -1,5 +1,6 @@
 // console: see console.h.
 #include "console.h"
+#include "hal.h"
 
 static Console *sink_console;
 
@@ -13,7 +14,7 @@ void __attribute__((noinline)) console_init(Console *c, uint8_t origin, int16_t 
   c->origin = origin;
   c->read = read;
   c->write = write;
-  line_reset(&c->line);
+  HAL_ZERO_AGAIN(line_reset(&c->line);)
 }
 
 static void finish(Console *c, Reply *r) {

@@ -24,9 +24,8 @@ static struct {
 
 void exec_init(bool serial1_is_console) {
   x.serial1_console = serial1_is_console;
-  x.last_err = 0;
   x.move_owner = ORIGIN_NONE;
-  x.move_ended = false;
+  HAL_ZERO_AGAIN(x.last_err = 0; x.move_ended = false;)
 }
 
 // NOTE: out of line: inlined by LTO it made the firmware larger (the sweep in docs/firmware.md).
@@ -86,6 +85,7 @@ static uint8_t run_status(const Command *, Reply *r) {
 }
 
 static uint8_t run_stop(const Command *, Reply *r) {
+  HAL_SAVE_ALL();  // NOTE: -12 B (hal.h)
   uint32_t now = hal_millis();
   bool was = gait_stop(now);
   if (was) x.move_ended = true;
@@ -120,6 +120,7 @@ static const Row rows[] PROGMEM = {
 static_assert(sizeof rows / sizeof rows[0] == CMD_CONSOLE, "one row per command of protocol.h");
 
 uint16_t exec_line(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r) {
+  HAL_SAVE_ALL();  // NOTE: the parser inlined here uses r2..r17 but two: -64 B (hal.h)
   Command cmd;  // NOTE: proto_parse clears it
   uint8_t err = state == LINE_ERROR ? line->error : proto_parse(line->buf, &cmd);
   if (!err) {

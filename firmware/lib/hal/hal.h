@@ -63,6 +63,28 @@ static inline T *hal_base(T *p) {
   return p;
 }
 
+// Start-up state. On the AVR every *_init function runs once, from main()'s start-up, right after the C runtime
+// cleared .bss: a static that starts at zero needs no store there (each costs 4 B of flash). The host's tests call
+// the init functions again to start afresh, so on the host HAL_ZERO_AGAIN(statements) runs its statements.
+#ifdef __AVR__
+#define HAL_ZERO_AGAIN(...)
+#else
+#define HAL_ZERO_AGAIN(...) __VA_ARGS__
+#endif
+
+// avr-gcc's -mcall-prologues saves the call-saved registers through one shared routine (__prologue_saves__, about
+// 14 B per function instead of 4 B per register for push and pop) only when the registers a function uses form one
+// run up to r17 (and it has a stack frame or more than six of them); a function whose registers happen to leave a
+// gap gets the long push/pop sequence. HAL_SAVE_ALL(), first in such a function, marks r2..r17 as used, so that it
+// gets the shared routine (an empty asm that clobbers them: no instruction). NOTE: up to 16 B more stack a call.
+#ifdef __AVR__
+#define HAL_SAVE_ALL()                                                                                              \
+  __asm__ volatile("" ::: "r2", "r3", "r4", "r5", "r6", "r7", "r8", "r9", "r10", "r11", "r12", "r13", "r14", "r15", \
+                   "r16", "r17")
+#else
+#define HAL_SAVE_ALL()
+#endif
+
 // Portable helpers: atomic blocks (main loop vs. ISR) and tables kept in flash.
 #ifdef __AVR__
 #include <avr/pgmspace.h>

@@ -1,5 +1,7 @@
 // imu: see imu.h.
 #include "imu.h"
+#include <stddef.h>
+#include <string.h>
 #include "config.h"
 #include "hal.h"
 #include "twi.h"
@@ -24,9 +26,7 @@ static struct {
 
 void imu_init(void) {
   twi_init();
-  awake = false;
-  yaw_state.on = false;
-  yaw_state.sum = 0;
+  HAL_ZERO_AGAIN(awake = false; yaw_state.on = false; yaw_state.sum = 0;)
 }
 
 static uint8_t to_error(uint8_t twi) {
@@ -132,18 +132,19 @@ uint8_t imu_read(ImuReading *out) {
   if (e) return e;
   // NOTE: one loop over a table, not seven inlined 32-bit multiplies (about 150 B less flash).
   static const uint16_t mul[7] PROGMEM = {4000, 4000, 4000, 19275, 50027, 50027, 50027};
-  int16_t v[7];  // register order: accel x y z, temperature, gyro x y z
+  // The registers come as accel x y z, temperature, gyro x y z; each value goes straight to its field (the byte
+  // offset of the field in ImuReading, whose fields are int16_t one after another: no copy through a local array).
+  static_assert(sizeof(ImuReading) == 8 * sizeof(int16_t), "imu: ImuReading is eight int16_t");
+  static const uint8_t field[7] PROGMEM = {offsetof(ImuReading, ax_mg), offsetof(ImuReading, ay_mg),
+                                           offsetof(ImuReading, az_mg), offsetof(ImuReading, temp_cC),
+                                           offsetof(ImuReading, gx_cdps), offsetof(ImuReading, gy_cdps),
+                                           offsetof(ImuReading, gz_cdps)};
   for (uint8_t i = 0; i < 7; i++) {
     int16_t raw = (int16_t)((uint16_t)b[2 * i] << 8 | b[2 * i + 1]);
-    v[i] = scale(raw, pgm_read_word(&mul[i]));
+    int16_t v = scale(raw, pgm_read_word(&mul[i]));
+    memcpy((uint8_t *)out + pgm_read_byte(&field[i]), &v, sizeof v);
   }
-  out->ax_mg = v[0];
-  out->ay_mg = v[1];
-  out->az_mg = v[2];
-  out->temp_cC = (int16_t)(v[3] + 3653);
-  out->gx_cdps = v[4];
-  out->gy_cdps = v[5];
-  out->gz_cdps = v[6];
+  out->temp_cC = (int16_t)(out->temp_cC + 3653);
   out->yaw_cdeg = imu_yaw_cdeg();
   return IMU_OK;
 }

@@ -71,6 +71,7 @@ static uint8_t divmod10(uint32_t *u) {
 
 // The last digit is known first: the higher ones are printed by the recursion before it (at most 10 deep).
 void reply_uint(Reply *r, uint32_t u) {
+  HAL_SAVE_ALL();  // NOTE: -8 B (hal.h); 20 B of stack a digit instead of 9, at most 200 B for ten digits
   uint8_t d = divmod10(&u);
   if (u) reply_uint(r, u);
   reply_char(r, (char)('0' + d));

@@ -22,9 +22,7 @@ static char out[REST_REPLY_MAX];
 void rest_init(ExecFn exec, DeferredFn done) {
   exec_fn = exec;
   done_fn = done;
-  listening = false;
-  have_client = have_move = false;
-  backoff = false;
+  HAL_ZERO_AGAIN(listening = false; have_client = have_move = false; backoff = false;)
 }
 
 bool rest_listening(void) { return listening && bridge_up(); }

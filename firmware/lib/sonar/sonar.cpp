@@ -10,7 +10,7 @@
 static uint16_t last_ping_ms;  // 16-bit: after a 65 s pause a ping may at worst wait one gap more
 static bool pinged;
 
-void sonar_reset(void) { pinged = false; }
+void sonar_reset(void) { HAL_ZERO_AGAIN(pinged = false;) }
 
 // mm = t_us * c / 2 = ticks * c / 4e6, as a multiply by a 16.16 constant (no division on the AVR);
 // the constant's rounding error is below 0.01 %.

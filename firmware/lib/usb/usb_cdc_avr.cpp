@@ -20,6 +20,11 @@
 #define CFG1_64 (_BV(EPSIZE1) | _BV(EPSIZE0) | _BV(ALLOC))
 #define CFG1_16 (_BV(EPSIZE0) | _BV(ALLOC))
 
+// The USB unit's device and endpoint registers (UDCON 0xE0 .. UEBCLX 0xF2) through one pointer, where a function
+// uses several: each access is then ldd/std with a displacement (2 B) instead of lds/sts (4 B).
+#define USB_REGS() hal_base(&UDCON)
+#define REG(u, r) ((u)[&(r) - &UDCON])
+
 #define LE16(v) (uint8_t)((v) & 0xFF), (uint8_t)((v) >> 8)
 
 // USB 2.0 table 9-8; class 2 (CDC) at device level, so no interface association is needed.
@@ -277,10 +282,11 @@ void usb_cdc_init(void) {
 int16_t usb_cdc_read(void) {
   if (!configured) return -1;
   int16_t c = -1;
-  UENUM = EP_RX;
-  if (UEINTX & _BV(RXOUTI)) {
-    if (UEBCLX) c = UEDATX;
-    if (!UEBCLX) UEINTX = (uint8_t) ~(_BV(RXOUTI) | _BV(FIFOCON));  // bank empty: give it back
+  volatile uint8_t *u = USB_REGS();
+  REG(u, UENUM) = EP_RX;
+  if (REG(u, UEINTX) & _BV(RXOUTI)) {
+    if (REG(u, UEBCLX)) c = REG(u, UEDATX);
+    if (!REG(u, UEBCLX)) REG(u, UEINTX) = (uint8_t) ~(_BV(RXOUTI) | _BV(FIFOCON));  // bank empty: give it back
   }
   return c;
 }
