@@ -86,10 +86,14 @@ def suite_build():
                       for line in out.splitlines() if line.startswith("firmware "))
     if rc != 0:
         return rc, 0, 1, f"firmware over its size limit ({sizes})"
+    # The code sections' order (firmware/link_order.txt): stale when a short search finds calls it could make short.
+    rc, _ = run([sys.executable, str(ROOT / "tools" / "link_order.py"), "--check"])
+    if rc != 0:
+        return rc, 0, 1, f"firmware/link_order.txt is stale: run tools/link_order.py --write, build again ({sizes})"
     # The rig (C, on libsimavr) is built here too: host tests of the twin's start-up look for it.
     rc, _ = run(["make", "-s", "-C", str(ROOT / "tools" / "hil")])
     where = ", no network" if OFFLINE else ""
-    return rc, 2 * int(rc == 0), int(rc != 0), f"yun_debian build{where} + size budget ({sizes}) + rig build"
+    return rc, 3 * int(rc == 0), int(rc != 0), f"yun_debian build{where} + size budget ({sizes}) + link order + rig build"
 
 
 def workers():
