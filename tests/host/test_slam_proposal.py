@@ -11,8 +11,8 @@ from isas_crawler.slam import FastSLAM, GridSpec, Sensor, SensorModel
 from isas_crawler.slam import proposal as P
 from isas_crawler.slam import reference as R
 from isas_crawler.slam.beams import beam_array
-from isas_crawler.slam.fastslam import _inverse, cholesky_psd
-from isas_crawler.slam.grid import to_tiles
+from isas_crawler.slam.fastslam import GROW_MARGIN, _inverse, cholesky_psd
+from isas_crawler.slam.grid import TILE, to_tiles
 from test_slam_laser import ROOM, cast
 
 RES = 0.05
@@ -149,9 +149,22 @@ def test_a_growing_grid_follows_the_scans_and_keeps_every_cell_in_place():
     z = scan_of(start, b)
     s.update(z)
     g = s.grid
-    reach = np.nanmax(np.where(np.isnan(z), 8.0, z))
-    assert s.n_grown == 1 and g.x0 <= 1.0 - reach and g.y0 <= 1.0 - reach
-    assert g.x0 + g.width * g.res >= 1.0 + reach and g.y0 + g.height * g.res >= 1.0 + reach
+
+    def reaches(pose):  # where the scan's beams end (a no-echo: at the laser's 8 m), from the pose
+        r = np.where(np.isnan(z), 8.0, z)
+        return pose[:2] + b[:, :2] + r[:, None] * np.column_stack([np.cos(b[:, 2]), np.sin(b[:, 2])])
+
+    def holds(grid, pts):
+        return (grid.x0 <= pts[:, 0].min() and grid.y0 <= pts[:, 1].min()
+                and grid.x0 + grid.width * grid.res >= pts[:, 0].max()
+                and grid.y0 + grid.height * grid.res >= pts[:, 1].max())
+
+    pts = reaches(start)
+    assert s.n_grown == 1 and holds(g, pts)
+    # sized to the scan (8 m x 6 m in x and y, from the room's walls), not to a disc of its 7.7 m longest reading
+    # about the pose: GROW_MARGIN on either side, whole tiles, and the beams' bands (under 1 m)
+    for extent, cells in ((np.ptp(pts[:, 0]), g.width), (np.ptp(pts[:, 1]), g.height)):
+        assert cells * g.res < extent + 2 * GROW_MARGIN + 2 * TILE * g.res + 1.0
     assert (s.best_map() == 1).sum() > 0.8 * np.isfinite(z).sum()  # walls up to 7 m away mapped, none clipped
     before = [s.log_odds(k) for k in range(3)]
     hits_before = s.hits.copy()  # a laser: GMapping's loop, whose mean end points grow with the maps
@@ -159,7 +172,7 @@ def test_a_growing_grid_follows_the_scans_and_keeps_every_cell_in_place():
     s.poses[:] = [[12.0, 9.0, 0.0]] * 3  # far away: the next scan's reach leaves the grid on two sides
     s._fit_grid(b, z)
     g1 = s.grid
-    assert s.n_grown == 2 and g1.x0 == g.x0 and g1.y0 == g.y0 and g1.x0 + g1.width * g1.res >= 12.0 + reach
+    assert s.n_grown == 2 and g1.x0 == g.x0 and g1.y0 == g.y0 and holds(g1, reaches(np.array([12.0, 9.0])))
     assert g1.height % 8 == 0 and g1.width % 8 == 0 or (g1.height - g.height) % 8 == 0
     for k in range(3):  # every cell where it was in the world, the new ones unknown
         grown = s.log_odds(k)
@@ -241,6 +254,26 @@ def test_gmapping_kernels_equal_their_references():
     P.hit_update(h_k, g, out[0][0], ends)
     R.hit_update(h_r, g, out[0][0], ends)
     assert np.array_equal(h_k, h_r) and not np.array_equal(h_k, hits)
+
+
+def test_the_cached_score_is_the_score_bit_for_bit():
+    """gm_score_cached (the hill climb's) against gm_score along a walk of poses that keeps one map and scan: steps
+    of a few cells, of part of a cell and of none, turns, so beams hit, miss and evict every way of their cache."""
+    rng = np.random.default_rng(11)
+    beams = laser(90)
+    ends = P.scan_ends(beams, scan_of(np.array([3.0, 2.5, 0.7]), beams, rng), RES)
+    maps, hits = _noisy_maps(rng, 1)
+    g = GRID.geometry
+    for kernel, hit_q in ((0, 0), (1, 40), (3, 40)):
+        settings = P.Proposal(kind="gmapping", kernel=kernel, hit_q=hit_q).vector()
+        cache = P.gm_cache(len(ends), kernel)
+        pose = np.array([3.05, 2.45, 0.75])
+        for k in range(300):
+            step = [0.1, 0.02, 0.004, 0.0][k % 4]
+            pose = pose + rng.normal(0, step, 3) * [1, 1, 0.5]
+            a = P.gm_score_cached(to_tiles(maps[0]), hits[0], g, *pose, ends, settings, cache)
+            assert a == P.gm_score(to_tiles(maps[0]), hits[0], g, *pose, ends, settings)
+        assert cache[5][0] == 300 and (cache[1] >= 0).all()  # 300 evaluations, every way of every beam filled
 
 
 def test_mean_end_points_converge_to_the_hits_within_their_cells():

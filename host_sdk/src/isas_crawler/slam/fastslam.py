@@ -10,8 +10,8 @@ import numpy as np
 from ..kinematics import CONTACT_STEP, wrap
 from ..motion_model import GYRO_TURN_SIGMA
 from . import kernels, proposal as proposal_kernels, reference
-from .beams import B_MAX, B_X, B_Y, BEAM_COLS, beam_array, range_array
-from .grid import TILE, GridSpec, from_tiles, ml_map, zeros_maps
+from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y, BEAM_COLS, beam_array, range_array
+from .grid import TILE, GridSpec, from_tiles, ml_map, zeros_aligned, zeros_maps
 from .proposal import Motion, Proposal, scan_ends
 from .sensor_model import LIKELIHOODS, MODE_MAP_ONLY, Sensor
 
@@ -91,6 +91,35 @@ def cholesky_psd(cov):
         return np.linalg.cholesky(cov + np.eye(3) * 1e-18)
     except np.linalg.LinAlgError:
         return v @ np.diag(np.sqrt(np.clip(w, 0.0, None)))
+
+
+def scan_extent(poses, b, z, model, res):
+    """((xmin, ymin), (xmax, ymax)): a box holding every cell the scan (b: beams.beam_array, z: its ranges) can
+    touch from any of the poses (N, 3), for kernels.scan_update with the SensorModel model. Each beam is the sector
+    of its cone from the sensor out to its reach (an echo at z: z + its band + cap_k of its sigma, so the cells
+    the likelihood reads are inside too; a no-echo: min(max_range, noecho_free_range)) plus two cells; the box
+    holds its two edge points, the sensor, and the sector's extreme in x or y where the cone spans that axis."""
+    echo = np.isfinite(z) & (z < b[:, B_MAX])
+    zz = np.where(echo, z, 0.0)
+    sigma = b[:, B_SIGMA0] + b[:, B_K] * zz
+    band = np.maximum(np.maximum(model.band_min, model.band_k * sigma), 0.5 * res)
+    sigma_e = np.sqrt(sigma * sigma + model.cell_var * res * res)
+    reach = np.where(echo, zz + band + model.cap_k * sigma_e, np.minimum(b[:, B_MAX], model.noecho_free_range))
+    reach = reach + 2 * res
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    sx = poses[:, 0:1] + c * b[:, B_X] - s * b[:, B_Y]  # (N, B) sensor positions
+    sy = poses[:, 1:2] + s * b[:, B_X] + c * b[:, B_Y]
+    a = poses[:, 2:3] + b[:, B_ANGLE]
+    half = np.arctan(b[:, B_TAN_HALF])
+    xs, ys = [sx, sx + reach * np.cos(a - half), sx + reach * np.cos(a + half)], [sy, sy + reach * np.sin(a - half),
+                                                                                  sy + reach * np.sin(a + half)]
+    for points, apex, sign, direction in ((xs, sx, 1.0, 0.0), (xs, sx, -1.0, math.pi), (ys, sy, 1.0, 0.5 * math.pi),
+                                          (ys, sy, -1.0, -0.5 * math.pi)):
+        spans = np.abs(reference.wrap_angle(direction - a)) <= half  # the cone spans this axis' direction
+        if spans.any():
+            points.append(np.where(spans, apex + sign * reach, apex))
+    x, y = np.stack(xs), np.stack(ys)
+    return np.array([x.min(), y.min()]) - 2 * res, np.array([x.max(), y.max()]) + 2 * res
 
 
 class FastSLAM:
@@ -231,12 +260,13 @@ class FastSLAM:
         method = self.proposal.method(b.shape[0])
         ends = scan_ends(b, z, self.grid.res) if method != "odometry" else None
         if method == "gmapping" and self.hits is None:
-            self.hits = np.zeros((self.n,) + self.grid.shape + (3,), dtype=np.int16)
+            self.hits = zeros_aligned((self.n,) + self.grid.shape + (3,), np.int16)
         if pending is not None and method != "odometry":
             if method == "gmapping":
                 self._gm_match(ends)  # poses hill-climbed from their motion samples, the likelihoods at the matches
             else:
                 self._propose(pending, ends)  # poses and the scan's log-likelihoods from the matched proposal
+            self._fit_grid(b, z)  # the matched poses' scans, which the maps take next
             self._k.scan_update(self.maps, self.grid.geometry, self.poses, b, z, self._arrays[MODE_MAP_ONLY],
                                 np.zeros(self.n))
             if self.n == 1:
@@ -288,14 +318,11 @@ class FastSLAM:
 
     def _fit_grid(self, b, z):
         """Grow a growing grid (GridSpec.grow) so that every particle's scan lies inside it: by whole tiles, at
-        least GROW_MARGIN metres past the reach on the side it left, every map copied into the larger grid."""
+        least GROW_MARGIN metres past the scan's extent on the side it left, every map copied into the larger grid."""
         g = self.grid
-        if not g.grow:
+        if not g.grow or not len(b):
             return
-        finite = np.where(np.isfinite(z) & (z < b[:, B_MAX]), z, np.minimum(b[:, B_MAX], self.model.noecho_free_range))
-        reach = float(np.max(np.hypot(b[:, B_X], b[:, B_Y]) + finite)) + 2 * g.res if len(b) else 0.0
-        lo = self.poses[:, :2].min(0) - reach
-        hi = self.poses[:, :2].max(0) + reach
+        lo, hi = scan_extent(self.poses, b, z, self.model, g.res)
         step = TILE * g.res
         add = [max(0, math.ceil((g.x0 - lo[0]) / step)), max(0, math.ceil((g.y0 - lo[1]) / step)),
                max(0, math.ceil((hi[0] - (g.x0 + g.width * g.res)) / step)),
@@ -317,7 +344,7 @@ class FastSLAM:
             maps[:, add[1] * TILE:add[1] * TILE + g.height, add[0] * TILE:add[0] * TILE + g.width] = self.maps
         self.maps = maps
         if self.hits is not None:  # the mean end points: plain (N, H, W, 3) grids in either backend
-            hits = np.zeros((self.n,) + new.shape + (3,), dtype=np.int16)
+            hits = zeros_aligned((self.n,) + new.shape + (3,), np.int16)
             hits[:, add[1] * TILE:add[1] * TILE + g.height, add[0] * TILE:add[0] * TILE + g.width] = self.hits
             self.hits = hits
         self.grid = new
@@ -327,8 +354,8 @@ class FastSLAM:
         idx = self._k.systematic_resample(w, float(self.rng.random()))
         parent, src, dst = self._k.plan_copies(idx)
         self._k.copy_maps(self.maps, src, dst)
-        if self.hits is not None:
-            self.hits[dst] = self.hits[src]
+        if self.hits is not None:  # in place, row by row (a fancy-indexed copy would allocate them all first)
+            self._k.copy_maps(self.hits.reshape(self.n, -1).view(np.int8), src, dst)
         self.poses[dst] = self.poses[src]
         self.log_score[dst] = self.log_score[src]
         self.log_weights[:] = 0.0

@@ -45,10 +45,17 @@ def map_bytes(height: int, width: int) -> int:
 def zeros_maps(n: int, height: int, width: int) -> np.ndarray:
     """(n, map_bytes) zeroed int8 maps whose rows start on cache lines (numpy itself aligns to 16 bytes only):
     a tile then costs one cache miss, not two."""
-    row = map_bytes(height, width)
-    raw = np.zeros(n * row + LINE, dtype=np.int8)
+    return zeros_aligned((n, map_bytes(height, width)), np.int8)
+
+
+def zeros_aligned(shape, dtype) -> np.ndarray:
+    """A zeroed C-contiguous array that starts on a cache line (numpy itself aligns to 16 bytes only), so that its
+    rows, when they are whole lines, can be copied with streaming stores (kernels.copy_maps)."""
+    dtype = np.dtype(dtype)
+    n = int(np.prod(shape)) * dtype.itemsize
+    raw = np.zeros(n + LINE, dtype=np.int8)
     off = -raw.ctypes.data % LINE
-    return raw[off:off + n * row].reshape(n, row)
+    return raw[off:off + n].view(dtype).reshape(shape)
 
 
 def tile_flags(t: np.ndarray, height: int, width: int) -> np.ndarray:

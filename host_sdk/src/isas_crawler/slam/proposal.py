@@ -344,9 +344,47 @@ def _gm_occupied(cells, hits, grid, i, j, q_occ, hit_q):
     return hit_q > 0 and q > -hit_q and 0 <= i < grid.height and 0 <= j < grid.width and hits[i, j, 2] > 0
 
 
+@njit(cache=True, inline="always")
+def _gm_candidates(cells, hits, grid, ei, ej, fi, fj, k, q_occ, hit_q, unit, px, py):
+    """gm_score's candidates for an end point in cell (ei, ej) whose point one step back lies (fi, fj) cells off:
+    the mean end points (px[m], py[m]) of the cells of its neighbourhood that count as occupied and whose cell one
+    step back does not, in gm_score's order. Returns their count."""
+    n = 0
+    for di in range(-k, k + 1):
+        for dj in range(-k, k + 1):
+            i, j = ei + di, ej + dj
+            if (_gm_occupied(cells, hits, grid, i, j, q_occ, hit_q)
+                    and not _gm_occupied(cells, hits, grid, i + fi, j + fj, q_occ, hit_q)):
+                px[n] = grid.x0 + (j + 0.5) * grid.res + hits[i, j, 0] * unit
+                py[n] = grid.y0 + (i + 0.5) * grid.res + hits[i, j, 1] * unit
+                n += 1
+    return n
+
+
+CACHE_WAYS = 4  # gm_score_cached keeps each beam's candidates for this many cell configurations, the least
+# recently used replaced: the climb's six moves about a pose seldom put one beam in more than four
+
+
 @njit(cache=True)
-def gm_score(cells, hits, grid, x, y, th, ends, settings):
-    """(score, log-likelihood, beams that found a cell) of one pose: the sums described above."""
+def gm_cache(n_beams, kernel):
+    """A fresh cache for gm_score_cached: keys (B, W, 4) int64 (end cell and back offset), counts (B, W) int64
+    (-1: empty), px and py (B, W, M) float64 (the candidates' mean end points), used (B, W) int64 (the evaluation
+    that used the way last) and clock (1,) int64 (evaluations so far); W = CACHE_WAYS, M = (2 kernel + 1)^2
+    candidates at most."""
+    m = (2 * kernel + 1) ** 2
+    return (np.zeros((n_beams, CACHE_WAYS, 4), dtype=np.int64), np.full((n_beams, CACHE_WAYS), -1, dtype=np.int64),
+            np.empty((n_beams, CACHE_WAYS, m)), np.empty((n_beams, CACHE_WAYS, m)),
+            np.zeros((n_beams, CACHE_WAYS), dtype=np.int64), np.zeros(1, dtype=np.int64))
+
+
+@njit(cache=True)
+def gm_score_cached(cells, hits, grid, x, y, th, ends, settings, cache):
+    """gm_score (the same sums, bit for bit) on one map with a cache (gm_cache) of each beam's candidates: a beam
+    whose end cell and back offset are those of one of its last CACHE_WAYS evaluations on this map reuses their
+    mean end points and only measures its distance to them. The hill climb's later steps are below a cell, so
+    most beams keep their cells from one evaluation to the next. A cache belongs to one map and one scan."""
+    keys, counts, px, py, used, clock = cache
+    clock[0] += 1
     k = int(settings[S_KERNEL])
     q_occ = int(settings[S_Q_OCC])
     hit_q = int(settings[S_HIT_Q])
@@ -360,15 +398,26 @@ def gm_score(cells, hits, grid, x, y, th, ends, settings):
     n_match = 0
     for b in range(ends.shape[0]):
         ex, ey, ei, ej, fi, fj = _end_cell(grid, x, y, c, s, ends, b, inv)
+        w = -1
+        for v in range(CACHE_WAYS):
+            if (counts[b, v] >= 0 and keys[b, v, 0] == ei and keys[b, v, 1] == ej and keys[b, v, 2] == fi
+                    and keys[b, v, 3] == fj):
+                w = v
+                break
+        if w < 0:  # a miss: into the least recently used way (an empty one first)
+            w = 0
+            for v in range(1, CACHE_WAYS):
+                if used[b, v] < used[b, w]:
+                    w = v
+            counts[b, w] = _gm_candidates(cells, hits, grid, ei, ej, fi, fj, k, q_occ, hit_q, unit, px[b, w],
+                                          py[b, w])
+            keys[b, w, 0], keys[b, w, 1], keys[b, w, 2], keys[b, w, 3] = ei, ej, fi, fj
+        used[b, w] = clock[0]
         best = math.inf
-        for di in range(-k, k + 1):
-            for dj in range(-k, k + 1):
-                i, j = ei + di, ej + dj
-                if (_gm_occupied(cells, hits, grid, i, j, q_occ, hit_q)
-                        and not _gm_occupied(cells, hits, grid, i + fi, j + fj, q_occ, hit_q)):
-                    dx = grid.x0 + (j + 0.5) * grid.res + hits[i, j, 0] * unit - ex
-                    dy = grid.y0 + (i + 0.5) * grid.res + hits[i, j, 1] * unit - ey
-                    best = min(best, dx * dx + dy * dy)
+        for m in range(counts[b, w]):
+            dx = px[b, w, m] - ex
+            dy = py[b, w, m] - ey
+            best = min(best, dx * dx + dy * dy)
         if best < math.inf:
             score += math.exp(-best * inv_ss)
             ll -= best * inv_ls
@@ -379,11 +428,21 @@ def gm_score(cells, hits, grid, x, y, th, ends, settings):
 
 
 @njit(cache=True)
+def gm_score(cells, hits, grid, x, y, th, ends, settings):
+    """(score, log-likelihood, beams that found a cell) of one pose: the sums described above (gm_score_cached with
+    a fresh cache)."""
+    cache = gm_cache(ends.shape[0], int(settings[S_KERNEL]))
+    return gm_score_cached(cells, hits, grid, x, y, th, ends, settings, cache)
+
+
+@njit(cache=True)
 def gm_optimize(cells, hits, grid, x, y, th, ends, settings):
     """GMapping's ScanMatcher::optimize: from (x, y, th), the best of the six moves +-step in map x, y and heading
     replaces the pose while it raises the score; when none does, the steps halve, until they have halved `refine`
-    times and no move helps (at most max_iter rounds). Returns the pose and its score."""
-    cur = gm_score(cells, hits, grid, x, y, th, ends, settings)[0]
+    times and no move helps (at most max_iter rounds). Returns the pose and its score. Every evaluation is
+    gm_score's (through gm_score_cached, one cache for the climb)."""
+    cache = gm_cache(ends.shape[0], int(settings[S_KERNEL]))
+    cur = gm_score_cached(cells, hits, grid, x, y, th, ends, settings, cache)[0]
     best = -1.0
     st, sr = settings[S_STEP_T], settings[S_STEP_R]
     refinement = 0
@@ -398,7 +457,7 @@ def gm_optimize(cells, hits, grid, x, y, th, ends, settings):
             cx = x + (st if m == 0 else -st if m == 1 else 0.0)
             cy = y + (-st if m == 2 else st if m == 3 else 0.0)
             cth = th + (sr if m == 4 else -sr if m == 5 else 0.0)
-            sc = gm_score(cells, hits, grid, cx, cy, cth, ends, settings)[0]
+            sc = gm_score_cached(cells, hits, grid, cx, cy, cth, ends, settings, cache)[0]
             if sc > cur:
                 cur, bx, by, bth = sc, cx, cy, cth
         x, y, th = bx, by, bth
