@@ -62,16 +62,20 @@ def twin_process(*options):
         proc.stderr.close()
 
 
-def settled(twin, timeout=30.0):
-    """Wait until the firmware has run past the yaw sum's settling after the last gait: twice the settling
-    (limits.IMU_YAW_SETTLE_MS) in simulated time from now (a MOVE's reply comes at the gait's end). Simulated, not
-    wall time: a loaded machine runs the twin slower than its speed, and a wall-time sleep then reads the sum
-    while it still runs."""
-    end = twin.rig.time_us() + 2 * limits.IMU_YAW_SETTLE_MS * 1000
+def sim_wait(twin, us, timeout=30.0):
+    """Wait until the twin's firmware has run `us` µs of simulated time from now. Simulated, not wall time: a
+    loaded machine runs the twin slower than its speed, and a wall-time sleep then reads the firmware too early."""
+    end = twin.rig.time_us() + us
     deadline = time.monotonic() + timeout
     while twin.rig.time_us() < end:
         assert time.monotonic() < deadline, "the twin's simulated time stopped"
         time.sleep(0.02)
+
+
+def settled(twin, timeout=30.0):
+    """Wait until the firmware has run past the yaw sum's settling after the last gait: twice the settling
+    (limits.IMU_YAW_SETTLE_MS) in simulated time from now (a MOVE's reply comes at the gait's end)."""
+    sim_wait(twin, 2 * limits.IMU_YAW_SETTLE_MS * 1000, timeout)
 
 
 def get(twin, command, auth=AUTH, timeout=30):

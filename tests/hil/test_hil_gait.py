@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from hil_helpers import (FRAME_US, JITTER_US, LIMITS, RAMP_US, current_widths, expected_segments, get,
-                         same_segments, segments, trace_since)
+                         same_segments, segments, sim_wait, trace_since)
 from isas_crawler import Crawler, gait, kinematics
 from isas_crawler.twin.world import FrameBuilder
 
@@ -62,7 +62,7 @@ def test_stop_mid_gait_halts_within_one_frame(clean):
     assert delivered, "STOP was not seen going to the sketch"
     rate = (sim_b - sim_a) / (wall_b - wall_a)
     stop_sim = sim_a + (delivered[-1] - wall_a) * rate
-    time.sleep(0.3)
+    sim_wait(twin, 15 * FRAME_US)                   # the hold below needs 10 frames past the last change
     frames = FrameBuilder().add(trace_since(twin, t0))
     changes = [t for (t, us), (_, prev) in zip(frames[1:], frames)
                if max(abs(a - b) for a, b in zip(us, prev)) > JITTER_US]

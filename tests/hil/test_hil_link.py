@@ -11,8 +11,8 @@ import time
 import pytest
 import requests
 
-from hil_helpers import (AUTH, close_twin, current_widths, expected_segments, make_twin, pings, same_segments,
-                         segments, trace_since)
+from hil_helpers import (AUTH, SPEED, close_twin, current_widths, expected_segments, make_twin, pings, same_segments,
+                         segments, sim_wait, trace_since)
 from isas_crawler.twin.world import FrameBuilder
 
 RECOVERY_S = 60.0
@@ -37,7 +37,7 @@ def counted_us(twin, sensor, n, timeout=30):
         code = r.status_code
     except requests.RequestException:
         r, code = None, None
-    time.sleep(0.2)                                  # a command still running would ping on
+    sim_wait(twin, int(0.2e6 * SPEED))               # a command still running would ping on (simulated time)
     done = pings(twin)[sensor] - before
     assert done in (0, n), f"US,{sensor},{n} pinged {done} times (HTTP {code})"
     success = code == 200 and r.content.strip().startswith(b"{")
@@ -66,6 +66,20 @@ def recover(twin, timeout=RECOVERY_S):
             return time.monotonic() - start
         time.sleep(0.2)
     raise AssertionError(f"firmware link did not recover within {timeout} s")
+
+
+def answered_after(twin, timeout=RECOVERY_S):
+    """Wait until the firmware answers a STATUS over REST: the sketch takes one connection at a time, in order, so
+    every request sent before it has then run or been dropped."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            if requests.get(f"{twin.url}/arduino/status", auth=AUTH, timeout=15).status_code == 200:
+                return
+        except requests.RequestException:
+            pass
+        assert time.monotonic() < deadline, f"no STATUS answered within {timeout} s"
+        time.sleep(0.2)
 
 
 def link_stats(twin):
@@ -149,10 +163,14 @@ def test_bridge_daemon_restart(link_twin, how):
 def test_linux_side_silent_for_a_while(link_twin, silent_s):
     twin = link_twin
     result = {}
+    before = pings(twin)[0]
     caller = threading.Thread(target=lambda: result.setdefault("r", counted_us(twin, 0, 3)))
     running_daemon(twin).go_silent(silent_s)
     caller.start()
     caller.join(60)
     assert "r" in result
+    if result["r"][0] != 200:
+        answered_after(twin)  # a US whose request timed out may still run when the link is back (docs/sdk.md)
+    assert pings(twin)[0] - before in (0, 3)  # ... once or not at all, never in part
     recover(twin)
     assert twin.rig.resets() == [] and twin.rig.crashes() == []
