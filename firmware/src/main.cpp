@@ -24,8 +24,12 @@ static void usb_write(const uint8_t *b, uint16_t n) {  // n <= CONSOLE_CHUNK: th
   usb_cdc_write(b, (uint8_t)n);
 }
 
-// The REST server's DeferredFn: a MOVE it started has ended.
-static bool rest_move_done(Reply *r) {
+// What the REST server runs (rest_server.h): the executor, and the reply of a MOVE it started once that has ended.
+uint16_t rest_exec(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r) {
+  return exec_line(origin, line, state, r);
+}
+
+bool rest_deferred(Reply *r) {
   if (exec_move_waiting() != ORIGIN_REST) return false;
   exec_move_reply(r);
   return true;
@@ -45,7 +49,7 @@ static void start(void) {
   } else {
     bridge_init();
     bridge_set_idle(background_poll);
-    rest_init(exec_line, rest_move_done);
+    rest_init();
   }
 }
 

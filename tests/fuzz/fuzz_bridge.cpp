@@ -70,11 +70,11 @@ static void on_tx(const uint8_t *buf, uint16_t n) {
 }
 
 // The executor the server calls: checks what it is handed, parses the line like the firmware's executor, and
-// defers a MOVE (its reply comes from done() a few polls later) to reach the keep-alive path.
+// defers a MOVE (its reply comes from rest_deferred() a few polls later) to reach the keep-alive path.
 static int deferred_polls;
 static const bool trace = getenv("FUZZ_TRACE") != nullptr;  // FUZZ_TRACE=1 build/fuzz/fuzz_bridge FILE: what runs
 
-static uint16_t exec(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r) {
+uint16_t rest_exec(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r) {  // rest_server.h
   if (origin != ORIGIN_REST) fail("exec: origin is not REST");
   if (line->len > LINE_MAX) fail("exec: line longer than LINE_MAX");
   if (state != LINE_READY && state != LINE_ERROR) fail("exec: line not finished");
@@ -93,7 +93,7 @@ static uint16_t exec(uint8_t origin, const LineBuffer *line, uint8_t state, Repl
   return 200;
 }
 
-static bool done(Reply *r) {
+bool rest_deferred(Reply *r) {  // rest_server.h
   if (deferred_polls < 0 || --deferred_polls > 0) return false;
   deferred_polls = -1;
   if (trace) fprintf(stderr, "fuzz_bridge: deferred reply done\n");
@@ -177,7 +177,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   if (started) sockets();
 
   // 3. The REST server on whatever the rest of the script brings.
-  rest_init(exec, done);
+  rest_init();
   deferred_polls = -1;
   for (int poll = 0; poll < 40 && script_left >= 2; poll++) {
     t = hal_host.now_us;

@@ -4,8 +4,6 @@
 #include "hal.h"
 #include "bridge.h"
 
-static ExecFn exec_fn;
-static DeferredFn done_fn;
 static bool listening;
 static bool backoff;  // a start-up failed or the listen was refused: wait until next_start_ms
 static uint16_t next_start_ms;  // NOTE: compared signed: at most BRIDGE_RESTART_BACKOFF_MS ahead
@@ -19,9 +17,7 @@ static uint8_t move_client;   // waiting for a deferred reply (while have_move)
 static LineBuffer line;
 static char out[REST_REPLY_MAX];
 
-void rest_init(ExecFn exec, DeferredFn done) {
-  exec_fn = exec;
-  done_fn = done;
+void rest_init(void) {
   HAL_ZERO_AGAIN(listening = false; have_client = have_move = false; backoff = false;)
 }
 
@@ -44,7 +40,7 @@ static void answer(uint8_t state) {
   have_client = false;
   Reply r;
   reply_init(&r, out + HEADER_LEN, sizeof out - HEADER_LEN);
-  uint16_t status = exec_fn(ORIGIN_REST, &line, state, &r);
+  uint16_t status = rest_exec(ORIGIN_REST, &line, state, &r);
   uint16_t len = (uint16_t)(HEADER_LEN + r.len);
   reply_init(&r, out, HEADER_LEN);
   reply_header(&r, status == EXEC_DEFERRED ? 200 : status);
@@ -63,7 +59,7 @@ static void serve_deferred(void) {
   if (!have_move) return;
   Reply r;
   reply_init(&r, out, sizeof out);
-  if (done_fn(&r)) {
+  if (rest_deferred(&r)) {
     have_move = false;
     if (bridge_write(move_client, r.buf, r.len)) bridge_close(move_client);
     return;

@@ -9,9 +9,14 @@
 
 #define REST_REPLY_MAX 300  // header block (<= 48) + the longest reply (STATUS)
 
-// done: writes the deferred reply into r and returns true once the deferred command has finished.
-typedef bool (*DeferredFn)(Reply *r);
+// The REST server's two calls into the program that links it (firmware/src/main.cpp: the executor and the reply
+// of a MOVE it started; the native tests and the fuzzer: their own). NOTE: resolved by the linker, not through
+// function pointers kept in RAM (50 B less flash).
+// rest_exec: an ExecFn (line_exec.h) for the line of a client.
+uint16_t rest_exec(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r);
+// rest_deferred: writes the deferred reply into r and returns true once the deferred command has finished.
+bool rest_deferred(Reply *r);
 
-void rest_init(ExecFn exec, DeferredFn done);
+void rest_init(void);
 void rest_poll(void);
 bool rest_listening(void);

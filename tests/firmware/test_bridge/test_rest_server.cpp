@@ -11,7 +11,8 @@
 static bool moving, move_finished;
 static int executed;
 
-static uint16_t test_exec(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r) {
+// The test's executor and deferred reply, as the program that links the REST server defines them (rest_server.h).
+uint16_t rest_exec(uint8_t origin, const LineBuffer *line, uint8_t state, Reply *r) {
   EXPECT_EQ(origin, ORIGIN_REST);
   executed++;
   Command cmd;
@@ -35,7 +36,7 @@ static uint16_t test_exec(uint8_t origin, const LineBuffer *line, uint8_t state,
   return 200;
 }
 
-static bool test_done(Reply *r) {
+bool rest_deferred(Reply *r) {
   if (!move_finished) return false;
   move_finished = false;
   const GaitResult g = {1, 0, 410, true};
@@ -53,7 +54,7 @@ class Server : public ::testing::Test {
     moving = move_finished = false;
     executed = 0;
     bridge_init();
-    rest_init(test_exec, test_done);
+    rest_init();
   }
   void run_ms(uint32_t ms) {
     uint64_t end = hal_host.now_us + (uint64_t)ms * 1000;
