@@ -221,4 +221,6 @@ def test_physical_world_table(capsys):
     assert rows[1]["published_map_strict_accuracy"] == pytest.approx(direct["published_map_strict_accuracy"])
     text = accuracy.world_table(rows)
     assert "| gap | physical |" in text and "published map: strict quality" in text
+    assert (f"| {rows[1]['mean_pose_final_error_m'] * 100:.1f} / {rows[1]['mean_pose_max_error_m'] * 100:.1f} |"
+            in text and rows[1]["mean_pose_max_error_m"] == pytest.approx(direct["mean_pose_max_error_m"]))
     assert f"{rows[1]['published_map_strict_accuracy'] * 100:.1f} % / {rows[1]['published_map_cells_known']:.0f}" in text

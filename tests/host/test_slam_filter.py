@@ -117,6 +117,32 @@ def test_effective_sample_size_and_resampling():
     np.testing.assert_allclose(s.best_path[-1], s.best_pose)
 
 
+def test_ess_floor_tempers_a_scan_that_would_collapse_the_set():
+    walk = scans(16)
+    plain, tempered = make(200), make(200, ess_floor=0.45)
+    plain.update(walk[0][1])
+    tempered.update(walk[0][1])
+    betas = []
+    for motion, z, _ in walk[1:]:
+        lw = tempered.log_weights.copy()
+        tempered.predict(motion)
+        tempered.update(z)
+        betas.append(tempered.beta)
+        if tempered.beta < 1.0:  # tempered to the floor: the weights of that scan, before any resampling
+            a = lw + tempered.beta * tempered._loglik
+            w = np.exp(a - a.max())
+            assert w.sum() ** 2 / (tempered.n * (w @ w)) == pytest.approx(0.45, abs=1e-3)
+            assert tempered.neff == pytest.approx(0.45, abs=1e-3) and np.all(tempered.log_weights == 0.0)
+        else:
+            assert tempered.neff >= 0.45 - 1e-12
+        plain.step(motion, z)
+    assert min(betas) < 1.0 and max(betas) == 1.0  # some scans at full weight, some tempered
+    assert plain.beta == 1.0  # no floor: every scan at full weight
+    for bad in (0.0, 0.5, -0.2, math.nan):
+        with pytest.raises(ValueError, match="ess_floor"):
+            make(10, ess_floor=bad)
+
+
 def test_filter_tracks_better_than_odometry():
     """Walking back and forth over what it mapped, the filter's worst error stays well under odometry's."""
     walk = scans(60, seed=3, shuttle=True)
@@ -194,6 +220,78 @@ def test_condition_on_turn_is_the_kalman_update_of_the_heading_change():
     assert np.all(np.linalg.eigvalsh(post) > 0) and np.allclose(post, post.T)
     same, exact = condition_on_turn((0.0, 0.0, 0.3), np.diag([1e-6, 1e-6, 0.0]), 0.5, 0.0)  # nothing to update
     assert np.array_equal(same, [0.0, 0.0, 0.3]) and np.array_equal(exact, np.diag([1e-6, 1e-6, 0.0]))
+
+
+def test_gyro_states_read_each_turn_through_each_particles_own_errors():
+    from isas_crawler.motion_model import GyroResidual
+    gm = GyroResidual(scale_sigma=0.02, rate_sigma=math.radians(0.05), rate_walk=0.0)
+    s = FastSLAM(4000, sensor=Sensor(SONAR_BEAMS, NOISE), seed=4, gyro=gm)
+    assert s.gyro_scale.std() == pytest.approx(0.02, rel=0.05)
+    assert s.gyro_rate.std() == pytest.approx(math.radians(0.05), rel=0.05)
+    s.predict(TURN, turn=0.25, turn_sigma=1e-4, duration=4.0)
+    read = (0.25 - s.gyro_rate * 4.0) / (1.0 + s.gyro_scale)  # what each particle's gyro says it turned
+    np.testing.assert_allclose(s.poses[:, 2], read, atol=6e-4)  # turn_sigma 1e-4 against the step's 0.03
+    assert np.corrcoef(s.poses[:, 2], -s.gyro_scale)[0, 1] > 0.75  # 0.82: the scale 0.005 rad, the rate 0.0035
+    # resampling: each copy's states are drawn around its parent's (Liu-West), keeping the weighted mean and spread
+    s.log_weights[:] = -np.arange(s.n) * 2e-3
+    w = s.weights
+    mean, sd = w @ s.gyro_scale, math.sqrt(w @ (s.gyro_scale - w @ s.gyro_scale) ** 2)
+    parent_scale = s.gyro_scale.copy()
+    parent = s._resample(w)
+    assert s.gyro_scale.mean() == pytest.approx(mean, abs=0.1 * sd) and s.gyro_scale.std() == pytest.approx(sd, rel=0.1)
+    assert len(np.unique(s.gyro_scale)) == s.n  # no copies: the genealogy did not collapse them
+    from isas_crawler.slam.fastslam import STATE_SHRINK_H
+    a = math.sqrt(1 - STATE_SHRINK_H ** 2)  # near the parent: within a few h sd of a x + (1 - a) mean
+    assert np.all(np.abs(s.gyro_scale - (a * parent_scale[parent] + (1 - a) * mean)) < 5 * STATE_SHRINK_H * sd)
+    # a rate walk spreads the rates with the movement's time; no duration: no rate error, no walk
+    w = FastSLAM(2000, sensor=Sensor(SONAR_BEAMS, NOISE), seed=5,
+                 gyro=GyroResidual(scale_sigma=0.0, rate_sigma=0.0, rate_walk=math.radians(0.01)))
+    w.predict(TURN, turn=0.25, turn_sigma=1e-4)
+    assert np.all(w.gyro_rate == 0.0)
+    w.predict(TURN, turn=0.25, turn_sigma=1e-4, duration=9.0)
+    assert w.gyro_rate.std() == pytest.approx(math.radians(0.01) * 3.0, rel=0.06)
+    before = w.poses.copy()
+    for bad in (-1.0, math.nan):
+        with pytest.raises(ValueError, match="duration"):
+            w.predict(TURN, turn=0.1, duration=bad)
+    assert np.array_equal(before, w.poses)
+    for field in ("scale_sigma", "rate_sigma", "rate_walk", "white_sigma"):
+        with pytest.raises(ValueError, match=field):
+            GyroResidual(**{field: -0.01})
+    with pytest.raises(ValueError, match="scale_sigma"):
+        GyroResidual(scale_sigma=0.5)
+
+
+def test_gait_states_scale_and_drift_each_particles_step():
+    from isas_crawler.motion_model import GaitResidual
+    gm = GaitResidual(scale_sigma=0.05, side_sigma=0.04, scale_walk=0.0, side_walk=0.0)
+    s = FastSLAM(4000, sensor=Sensor(SONAR_BEAMS, NOISE), seed=6, gait=gm)
+    assert s.gait_scale.std() == pytest.approx(0.05, rel=0.05) and s.gait_side.std() == pytest.approx(0.04, rel=0.05)
+    exact = ((0.03, 0.01, 0.0), np.zeros((3, 3)))  # noise-free (cholesky_psd: ~1e-9): the states alone spread them
+    s.predict(exact)
+    dist = math.hypot(0.03, 0.01)
+    np.testing.assert_allclose(s.poses[:, 0], 0.03 * (1 + s.gait_scale), atol=1e-7)
+    np.testing.assert_allclose(s.poses[:, 1], 0.01 * (1 + s.gait_scale) + s.gait_side * dist, atol=1e-7)
+    np.testing.assert_allclose(s.poses[:, 2], 0.0, atol=1e-7)
+    s.predict(((0.0, 0.0, 0.2), np.zeros((3, 3))))  # a turn in place: no stride, no drift
+    np.testing.assert_allclose(s.poses[:, :2], np.column_stack([0.03 * (1 + s.gait_scale),
+                                                                0.01 * (1 + s.gait_scale) + s.gait_side * dist]),
+                               atol=1e-7)
+    s.log_weights[:] = -np.arange(s.n) * 2e-3
+    parent_x = s.poses[:, 0].copy()
+    parent = s._resample(s.weights)  # the states travel with their particles, jittered (Liu-West)
+    from isas_crawler.slam.fastslam import STATE_SHRINK_H
+    assert np.corrcoef(s.gait_scale, parent_x[parent])[0, 1] > 0.9 and len(np.unique(s.gait_scale)) == s.n
+    assert s.gait_side.std() == pytest.approx(0.04, rel=0.15)
+    assert STATE_SHRINK_H < 0.5
+    w = FastSLAM(2000, sensor=Sensor(SONAR_BEAMS, NOISE), seed=7,
+                 gait=GaitResidual(scale_sigma=0.0, side_sigma=0.0, scale_walk=0.01, side_walk=0.02))
+    w.predict(((0.04, 0.0, 0.0), np.zeros((3, 3))))  # the walks: per √metre walked
+    assert w.gait_scale.std() == pytest.approx(0.01 * 0.2, rel=0.06)
+    assert w.gait_side.std() == pytest.approx(0.02 * 0.2, rel=0.06)
+    for field in ("scale_sigma", "side_sigma", "scale_walk", "side_walk"):
+        with pytest.raises(ValueError, match=field):
+            GaitResidual(**{field: math.nan})
 
 
 def test_predict_with_a_measured_turn_samples_the_conditioned_step():

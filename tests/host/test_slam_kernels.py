@@ -246,6 +246,24 @@ def test_propagate_matches_reference_and_models_compose():
     np.testing.assert_allclose(a, compose(poses, mean + eps @ chol.T), atol=1e-13)
 
 
+def test_propagate_each_moves_each_particle_by_its_own_mean():
+    from isas_crawler.kinematics import compose
+    rng = np.random.default_rng(6)
+    poses = np.column_stack([rng.normal(size=40), rng.normal(size=40), rng.uniform(-math.pi, math.pi, 40)])
+    eps = rng.standard_normal((40, 3))
+    means = np.array([0.02, 0.01, -0.3]) + rng.normal(scale=0.02, size=(40, 3))
+    chol = np.linalg.cholesky(np.diag([1e-4, 4e-5, 1e-3]) + 1e-6)
+    a, b = poses.copy(), poses.copy()
+    K.propagate_each(a, eps, means, chol)
+    R.propagate_each(b, eps, means, chol)
+    np.testing.assert_allclose(a, b, atol=1e-13)
+    np.testing.assert_allclose(a, compose(poses, means + eps @ chol.T), atol=1e-13)
+    c = poses.copy()
+    K.propagate_each(c, eps, np.tile(means[0], (40, 1)), chol)  # one mean for all: propagate's step
+    K.propagate(poses, eps, means[0], chol)
+    np.testing.assert_array_equal(c, poses)
+
+
 def test_frame_convention_forward_at_90_degrees_moves_plus_y():
     """Body x forward, y left, theta CCW: translation first, then rotation."""
     p = np.array([[1.0, 2.0, math.pi / 2]])

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import collections
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -66,7 +67,70 @@ class GyroZero:
     def correct(self, turn: float, duration_s: float) -> float:
         """The movement's turn (rad) less the offset over the time the firmware summed it (the MOVE's duration s
         plus IMU_YAW_SETTLE_MS)."""
-        return turn - self.rate * (max(duration_s, 0.0) + IMU_YAW_SETTLE_MS / 1000.0)
+        return turn - self.rate * self.summed_seconds(duration_s)
+
+    @staticmethod
+    def summed_seconds(duration_s: float) -> float:
+        """The seconds the firmware sums the z rate over for a MOVE of duration_s: the MOVE and its settling."""
+        return max(duration_s, 0.0) + IMU_YAW_SETTLE_MS / 1000.0
+
+
+@dataclass(frozen=True)
+class GyroResidual:
+    """What GyroZero leaves of the gyro's error, as the filter models it: systematic, not independent per movement.
+
+    A movement's corrected turn g (GyroZero.correct) is the true heading change dθ through the part's scale
+    error, plus the offset GyroZero's estimate misses, integrated over the movement, plus white noise:
+    g = dθ (1 + scale) + rate · T + N(0, turn_sigma²). Scale and rate stay for the run (the rate wanders slowly as
+    the board warms, and GyroZero's window lags it), so every movement's turn is off the same way: summed over a
+    run, independent errors of GYRO_TURN_SIGMA would let the heading wander like a random walk and a scale error
+    of 1 % misreads a full loop by 3.6° in one direction. FastSLAM keeps scale and rate per particle
+    (FastSLAM(gyro=...)), drawn from these priors at the start, the rate walking on with the movements' time;
+    each particle reads the turn through its own errors, and the scans weight the errors as they weight poses.
+    scale_sigma: the sensitivity's tolerance (MPU-6050 datasheet PS-MPU-6000A rev 3.4: ±3 % at 25 °C, taken as
+    2σ); rate_sigma (rad/s): the offset's estimate error at the start (GyroZero's mean of its first rests);
+    rate_walk (rad/s per √s): how fast that error wanders (the offset's drift over temperature, which GyroZero's
+    window follows with a lag); white_sigma (rad): a movement's own error beside them (the samples' noise summed,
+    0.02° over a 4 s gait at the datasheet's 0.005 °/s/√Hz, and what else moves the sum: the body's tilt on
+    its legs, cross-axis sensitivity), the filter's turn_sigma when it keeps these states."""
+    scale_sigma: float = 0.015
+    rate_sigma: float = math.radians(0.02)
+    rate_walk: float = math.radians(0.001)
+    white_sigma: float = math.radians(0.1)
+
+    def __post_init__(self):
+        for name in ("scale_sigma", "rate_sigma", "rate_walk", "white_sigma"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        if self.scale_sigma >= 0.2:
+            raise ValueError(f"scale_sigma must be < 0.2 (a scale error of 20 % is no gyro), got {self.scale_sigma!r}")
+
+
+@dataclass(frozen=True)
+class GaitResidual:
+    """What the gait's calibration misses on this surface, as the filter models it: a systematic error of the
+    walk (Roy & Thrun, "Online self-calibration for mobile robots", ICRA 1999: odometry's drift parameters as
+    states the filter estimates), not independent per step. A calibration is measured on one floor with one
+    battery; on another the stride is longer or shorter by a few per cent (grip, servo load, battery voltage)
+    and a servo's trim makes the walk drift sideways. FastSLAM keeps per particle a translation scale 1 + s and a
+    sideways drift d (metres per metre walked), drawn from these priors at the start: particle i's step has mean
+    (s_i' dx, s_i' dy + d_i |(dx, dy)|, dθ), s_i' = 1 + s_i, and the scans weight them as they weight poses.
+    Both walk on by *_walk per √metre walked, so a set that resampled to a few values can still follow.
+    scale_sigma: the stride's error (1σ); side_sigma: the drift's (m/m)."""
+    scale_sigma: float = 0.04
+    side_sigma: float = 0.03
+    scale_walk: float = 0.005
+    side_walk: float = 0.005
+
+    def __post_init__(self):
+        for name in ("scale_sigma", "side_sigma", "scale_walk", "side_walk"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        if self.scale_sigma >= 0.3:
+            raise ValueError(f"scale_sigma must be < 0.3 (a stride off by 30 % is no calibration), got "
+                             f"{self.scale_sigma!r}")
 
 
 def cov_sqrt(cov) -> np.ndarray:

@@ -128,7 +128,8 @@ WORLD_SCENES = ("table", "slanted", "gap", "alcove")
 WORLDS = ("ideal", "ideal, gyro", "physical", "physical, gyro", "physical, gait calibrated")
 DEFAULT_WORLDS = WORLDS[:4]  # the docs' table; "gait calibrated": --world-kinds
 CALIBRATION_SEED = 1000  # the calibration's own walk: never one of the table's seeds
-WORLD_COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "final_heading_error_deg", "max_heading_error_deg",
+WORLD_COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "mean_pose_final_error_m", "mean_pose_max_error_m",
+                 "final_heading_error_deg", "max_heading_error_deg",
                  "published_map_strict_accuracy", "published_map_cells_known", "published_map_wall_recall",
                  "published_map_free_outside", "map_strict_accuracy", "map_cells_known", "map_accuracy",
                  "map_wall_recall", "map_free_outside")
@@ -200,13 +201,15 @@ def run_worlds(seeds=10, first_seed=0, scenes=WORLD_SCENES, worlds=DEFAULT_WORLD
 def world_table(rows) -> str:
     """The --worlds table: position, heading, then the published map (publish.rebuild_map: the goal's strict map
     quality) and the best particle's own map beside it, each with the cells it knows."""
-    lines = ["| scene | world | final error (cm) | max error (cm) | mean error (cm) | heading error: final / max (°) | "
+    lines = ["| scene | world | final error (cm) | max error (cm) | mean error (cm) | weighted mean pose: final / max (cm) "
+             "| heading error: final / max (°) | "
              "published map: strict quality / cells known / walls found / free cells outside | "
              "best particle's map: strict quality / cells known / walls found / free cells outside |",
-             "|" + "---|" * 8]
+             "|" + "---|" * 9]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['world']} | {r['final_error_m'] * 100:.1f} | {r['max_error_m'] * 100:.1f} | "
-                     f"{r['mean_error_m'] * 100:.1f} | {r['final_heading_error_deg']:.1f} / "
+                     f"{r['mean_error_m'] * 100:.1f} | {r['mean_pose_final_error_m'] * 100:.1f} / "
+                     f"{r['mean_pose_max_error_m'] * 100:.1f} | {r['final_heading_error_deg']:.1f} / "
                      f"{r['max_heading_error_deg']:.1f} | {r['published_map_strict_accuracy'] * 100:.1f} % / "
                      f"{r['published_map_cells_known']:.0f} / {r['published_map_wall_recall'] * 100:.0f} % / "
                      f"{r['published_map_free_outside']:.0f} | {r['map_strict_accuracy'] * 100:.1f} % / "

@@ -166,7 +166,8 @@ def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), wall
                 likelihood: str = "sonar", unknown_heading: float | None = None, resolution: float = 0.02,
                 readings: int = SCAN_READINGS, average_noise: bool = True, model=None, best_by: str = "lineage",
                 size: float = DEFAULT_MAP_M, body_radius: float | None = BODY_RADIUS,
-                cone: float | None = FILTER_CONE, proposal=None) -> FastSLAM:
+                cone: float | None = FILTER_CONE, proposal=None, gyro_model=None,
+                gait_model=None, ess_floor: float | None = None) -> FastSLAM:
     """The experiment's FastSLAM, also behind `crawler sim` and `crawler replay` (runs.headless), so they run one filter.
 
     The map frame is the world frame of `start`; the grid covers the walls and the start plus MAP_MARGIN, or is
@@ -192,7 +193,8 @@ def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), wall
         cal = dataclasses.replace(cal, beams=tuple(dataclasses.replace(b, cone=float(cone)) for b in cal.beams))
     return FastSLAM(particles, cal, sensor=sensor, grid=grid, start=tuple(start), seed=seed,
                     unknown_heading=unknown_heading, best_by=best_by,
-                    contact=None if body_radius is None else Contact(body_radius), proposal=proposal)
+                    contact=None if body_radius is None else Contact(body_radius), proposal=proposal,
+                    gyro=gyro_model, gait=gait_model, ess_floor=ess_floor)
 
 
 def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0, likelihood: str = "sonar",
@@ -200,7 +202,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
                    readings: int = 10, model=None, on_step=None, average_noise: bool = True,
                    best_by: str = "lineage", prior_map: str | None = None, gyro: bool = False, physics=None,
                    filter_calibration=None, cone: float | None = FILTER_CONE, proposal=None,
-                   map_model: MapModel | None = None) -> ExperimentResult:
+                   map_model: MapModel | None = None, gyro_model=None, gait_model=None, ess_floor=None,
+                   gyro_sigma: float | None = None) -> ExperimentResult:
     """Walk `route` (profile names; default scenes/table.route.json) in `scene` (default scenes/table.json).
 
     unknown_heading: the true start heading is off by an offset drawn uniformly in +-unknown_heading (from the
@@ -236,10 +239,15 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     slam = make_filter(particles, filter_calibration or cal, start=start, walls=scene.walls, seed=seed,
                        likelihood=likelihood, unknown_heading=unknown_heading, resolution=resolution,
                        readings=readings, average_noise=average_noise, model=model, best_by=best_by, cone=cone,
-                       proposal=proposal)
+                       proposal=proposal, gyro_model=gyro_model, gait_model=gait_model,
+                       ess_floor=ess_floor)
     grid = slam.grid
     if prior_map is not None:
         set_prior_map(slam, scene, prior_map)
+    # the turn's white error: the ideal world's gyro adds N(0, crawler.gyro_sigma) and says so; in the physical
+    # world nobody tells the filter, which takes its own model's (FastSLAM.predict's turn_sigma None)
+    turn_sigma = gyro_sigma if gyro_sigma is not None else (crawler.gyro_sigma if crawler.physics.gyro is None
+                                                            else None)
     zero = GyroZero()  # with gyro: the z rate's offset, read at rest after every scan (as Controller does)
 
     def rest():
@@ -265,7 +273,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         rest()
         # the firmware's sum, in its 0.01° steps, as Controller reads it, less the offset measured at rest
         turn = zero.correct(crawler.imu().turn, moved.duration) if gyro else None
-        slam.step(name, scan, turn=turn, turn_sigma=crawler.gyro_sigma)
+        slam.step(name, scan, turn=turn, turn_sigma=turn_sigma, duration=GyroZero.summed_seconds(moved.duration))
         true_poses.append(crawler.true_pose)
         est.append(slam.best_pose)
         est_mean.append(slam.mean_pose)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..kinematics import CONTACT_STEP, wrap
-from ..motion_model import GYRO_TURN_SIGMA
+from ..motion_model import GYRO_TURN_SIGMA, GaitResidual, GyroResidual
 from . import kernels, proposal as proposal_kernels, reference
 from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y, BEAM_COLS, beam_array, range_array
 from .grid import TILE, GridSpec, from_tiles, ml_map, zeros_aligned, zeros_maps
@@ -16,6 +16,7 @@ from .proposal import Motion, Proposal, scan_ends
 from .sensor_model import LIKELIHOODS, MODE_MAP_ONLY, Sensor
 
 RESAMPLE_THRESHOLD = 0.5  # resample when the normalised ESS 1 / (N sum w^2) falls below this
+STATE_SHRINK_H = 0.2  # Liu-West kernel width of the motion-error states at resampling (FastSLAM._shrink_resample)
 BLOCK_Q = 20  # map-aware motion: cells at or above this (p = 0.73, a wall seen a few times) stop a body
 
 
@@ -135,12 +136,21 @@ class FastSLAM:
     A grid with grow=True (the default grid's) grows by whole tiles when a scan reaches past it. backend "numba" runs kernels.py, "reference" the slow reference.py
     (same results, for tests and benchmarks). best_by "lineage": the best particle has the highest total
     log-likelihood of its ancestry (GMapping's weightSum); "weight": the highest current weight.
+    gyro: the gyro's systematic errors as per-particle states (motion_model.GyroResidual: each particle reads a
+    gyro turn through its own scale and rate error, resampled with it); None: a gyro turn's error is independent
+    per movement (turn_sigma only). gait: the walk's systematic errors as per-particle states
+    (motion_model.GaitResidual: a stride scale and a sideways drift); None: the calibration's step as it is.
+    ess_floor: adaptive tempering (one scan may not collapse the set): when a scan's likelihoods would take the
+    normalised ESS below ess_floor, they are raised to the power beta < 1 that leaves it at ess_floor
+    (self.beta: the last scan's); None: every scan at full weight.
     """
 
     def __init__(self, n_particles: int, calibration=None, *, sensor: Sensor | None = None,
                  grid: GridSpec | None = None, start: Sequence[float] = (0.0, 0.0, 0.0), seed=None,
                  unknown_heading: float | None = None, contact: Contact | None = None,
-                 proposal: Proposal | None = None, backend: str = "numba", best_by: str = "lineage"):
+                 proposal: Proposal | None = None, backend: str = "numba", best_by: str = "lineage",
+                 gyro: GyroResidual | None = None, gait: GaitResidual | None = None,
+                 ess_floor: float | None = None):
         if int(n_particles) < 1:
             raise ValueError(f"n_particles must be >= 1, got {n_particles}")
         sensor = sensor or Sensor()
@@ -182,6 +192,21 @@ class FastSLAM:
                 raise ValueError("unknown_heading must lie in (0, pi]")
             self.poses[:, 2] = reference.wrap_angle(start[2] + self.rng.uniform(-unknown_heading, unknown_heading,
                                                                                self.n))
+        self.gyro = gyro
+        self.gyro_scale = self.gyro_rate = None  # (N,): each particle's gyro scale error and rate error (rad/s)
+        if gyro is not None:
+            self.gyro_scale = self.rng.normal(0.0, gyro.scale_sigma, self.n)
+            self.gyro_rate = self.rng.normal(0.0, gyro.rate_sigma, self.n)
+        self.gait = gait
+        self.gait_scale = self.gait_side = None  # (N,): each particle's stride scale error and drift (m/m)
+        if gait is not None:
+            self.gait_scale = self.rng.normal(0.0, gait.scale_sigma, self.n)
+            self.gait_side = self.rng.normal(0.0, gait.side_sigma, self.n)
+        if ess_floor is not None and not 0 < ess_floor < RESAMPLE_THRESHOLD:
+            # below the resampling threshold: a tempered scan resamples, so the next one starts from equal weights
+            raise ValueError(f"ess_floor must lie in (0, {RESAMPLE_THRESHOLD}) or be None, got {ess_floor!r}")
+        self.ess_floor = ess_floor
+        self.beta = 1.0
         self.log_weights = np.zeros(self.n)
         self.log_score = np.zeros(self.n)  # the lineage's total log-likelihood, kept through resampling
         # numba: tiled (N, L) maps (grid.to_tiles); reference: plain (N, H, W) grids
@@ -201,29 +226,48 @@ class FastSLAM:
         self._parents = [np.arange(self.n)]  # slot of each particle's ancestor in the step before
 
     # -- filter steps -------------------------------------------------------------------------------------------
-    def predict(self, motion, turn: float | None = None, turn_sigma: float = GYRO_TURN_SIGMA) -> None:
+    def predict(self, motion, turn: float | None = None, turn_sigma: float | None = None,
+                duration: float | None = None) -> None:
         """Sample every pose from the motion model (body-frame delta ~ N(mean, cov), translate then rotate).
 
         turn: the step's heading change as measured by a gyro (rad; SimCrawler.measured_turn), with standard
-        deviation turn_sigma: the proposal then samples the step given that measurement (condition_on_turn). It
-        says the same of every particle's step, so it leaves the weights alone."""
+        deviation turn_sigma (None: the gyro states' white_sigma, or GYRO_TURN_SIGMA without them): the proposal
+        then samples the step given that measurement (condition_on_turn). It says the same of every particle's
+        step, so it leaves the weights alone. With gyro states (FastSLAM's gyro), turn_sigma is the white part
+        alone and particle i conditions on the turn it reads through its own
+        errors, (turn - rate_i · duration) / (1 + scale_i); duration: the seconds the gyro summed the turn over
+        (GyroZero.correct's), over which the rate errors walk on (None: no rate error this movement)."""
+        if turn_sigma is None:
+            turn_sigma = self.gyro.white_sigma if self.gyro is not None else GYRO_TURN_SIGMA
         if turn is not None:
             turn = float(turn)
             if not (math.isfinite(turn) and math.isfinite(turn_sigma) and turn_sigma >= 0):
                 raise ValueError(f"turn must be finite and turn_sigma >= 0, got {turn!r}, {turn_sigma!r}")
-            mean, cov = condition_on_turn(*motion_mean_cov(motion, self.profiles), turn, turn_sigma)
+            if duration is not None and not (math.isfinite(duration) and duration >= 0):
+                raise ValueError(f"duration must be finite and >= 0 seconds, got {duration!r}")
+            prior_mean, prior_cov = motion_mean_cov(motion, self.profiles)
+            mean, cov = condition_on_turn(prior_mean, prior_cov, turn, turn_sigma)
             chol = cholesky_psd(cov)
         elif isinstance(motion, str) and motion in self._factors:
             mean, chol = self._factors[motion]
+            prior_mean = mean
         else:
             mean, cov = motion_mean_cov(motion, self.profiles)
             chol = cholesky_psd(cov)
+            prior_mean = mean
             if isinstance(motion, str):  # a profile name: its factor is the same every step
                 self._factors[motion] = (mean, chol)
+        means = None
+        if self.gait is not None or (turn is not None and self.gyro is not None):
+            means = self._particle_means(prior_mean, prior_cov if turn is not None else None, turn, turn_sigma,
+                                         float(duration or 0.0))
         eps = self.rng.standard_normal((self.n, 3))
         self._pending = (self.poses.copy(), Motion(mean, _inverse(chol), chol))
         before = self.poses.copy() if self.contact else None
-        self._k.propagate(self.poses, eps, mean, chol)
+        if means is None:
+            self._k.propagate(self.poses, eps, mean, chol)
+        else:
+            self._k.propagate_each(self.poses, eps, means, chol)
         if self.contact:
             stopped = self._k.stop_at_walls(self.maps, self.grid.geometry, before, self.poses,
                                             float(self.contact.body_radius), int(self.contact.block_q), CONTACT_STEP)
@@ -236,12 +280,38 @@ class FastSLAM:
         scan's beams if they differ from the constructor's (any count, scan to scan)."""
         return self._update(*self._scan(ranges, beams, noise))
 
+    def _particle_means(self, mean, cov, turn, turn_sigma, t):
+        """(N, 3): each particle's step mean through its own gait errors, then conditioned on the gyro turn as its
+        own gyro errors read it (cov: the step's covariance before the turn, None without a turn); the states'
+        walks first."""
+        means = np.tile(mean, (self.n, 1))
+        if self.gait is not None:
+            dist = math.hypot(mean[0], mean[1])
+            if dist > 0:
+                g = self.gait
+                if g.scale_walk > 0:
+                    self.gait_scale += g.scale_walk * math.sqrt(dist) * self.rng.standard_normal(self.n)
+                if g.side_walk > 0:
+                    self.gait_side += g.side_walk * math.sqrt(dist) * self.rng.standard_normal(self.n)
+            means[:, 0] *= 1.0 + self.gait_scale
+            means[:, 1] = means[:, 1] * (1.0 + self.gait_scale) + self.gait_side * dist
+        if turn is not None:
+            read = np.full(self.n, turn)
+            if self.gyro is not None:
+                if t > 0 and self.gyro.rate_walk > 0:
+                    self.gyro_rate += self.gyro.rate_walk * math.sqrt(t) * self.rng.standard_normal(self.n)
+                read = (turn - self.gyro_rate * t) / (1.0 + self.gyro_scale)
+            s = cov[2, 2] + turn_sigma * turn_sigma
+            if s > 0:
+                means += np.outer(read - means[:, 2], cov[:, 2] / s)
+        return means
+
     def step(self, motion, scan, beams=None, noise=None, turn: float | None = None,
-             turn_sigma: float = GYRO_TURN_SIGMA) -> float:
-        """predict(motion, turn, turn_sigma), then update(scan); the scan is checked first, and predict checks its
-        own input before it moves a particle, so bad input changes nothing."""
+             turn_sigma: float | None = None, duration: float | None = None) -> float:
+        """predict(motion, turn, turn_sigma, duration), then update(scan); the scan is checked first, and predict
+        checks its own input before it moves a particle, so bad input changes nothing."""
         b, z = self._scan(scan, beams, noise)
-        self.predict(motion, turn, turn_sigma)
+        self.predict(motion, turn, turn_sigma, duration)
         return self._update(b, z)
 
     def _scan(self, ranges, beams, noise):
@@ -281,8 +351,12 @@ class FastSLAM:
             (proposal_kernels if self.backend == "numba" else reference).hit_update(self.hits, self.grid.geometry,
                                                                                     self.poses, ends)
         if mode != MODE_MAP_ONLY:
-            self.log_weights += self._loglik
-            self.log_score += self._loglik
+            ll = self._loglik
+            self.beta = self._temper(ll) if self.ess_floor is not None else 1.0
+            if self.beta < 1.0:
+                ll = ll * self.beta
+            self.log_weights += ll
+            self.log_score += ll
         self.log_weights -= self.log_weights.max()
         self.log_score -= self.log_score.max()
         w = self._k.normalise_log_weights(self.log_weights)
@@ -295,6 +369,27 @@ class FastSLAM:
         self._parents.append(parent)
         self.n_updates += 1
         return self.neff
+
+    def _temper(self, ll) -> float:
+        """The largest beta in (0, 1] whose weights, log_weights + beta * ll, keep the normalised ESS at or above
+        ess_floor (bisection: the ESS falls as beta grows, from the weights' own ESS at beta 0)."""
+        lw = self.log_weights
+
+        def ess(beta):
+            a = lw + beta * ll
+            w = np.exp(a - a.max())
+            return float(w.sum() ** 2 / (self.n * (w @ w)))
+
+        if ess(1.0) >= self.ess_floor:
+            return 1.0
+        lo, hi = 0.0, 1.0
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if ess(mid) >= self.ess_floor:
+                lo = mid
+            else:
+                hi = mid
+        return max(lo, 1e-6)
 
     def _gm_match(self, ends):
         """GMapping's loop (proposal.gm_match): every particle's motion sample (predict) is hill-climbed on its own
@@ -358,9 +453,34 @@ class FastSLAM:
             self._k.copy_maps(self.hits.reshape(self.n, -1).view(np.int8), src, dst)
         self.poses[dst] = self.poses[src]
         self.log_score[dst] = self.log_score[src]
+        for states in self._states():
+            self._shrink_resample(states, w, src, dst)
         self.log_weights[:] = 0.0
         self.n_resamples += 1
         return parent
+
+    def _states(self):
+        """The per-particle motion-error states (FastSLAM's gyro and gait), each an (N,) array."""
+        out = []
+        if self.gyro is not None:
+            out += [self.gyro_scale, self.gyro_rate]
+        if self.gait is not None:
+            out += [self.gait_scale, self.gait_side]
+        return out
+
+    def _shrink_resample(self, x, w, src, dst):
+        """Resample one state array in place with Liu and West's kernel shrinkage (Liu & West, "Combined parameter
+        and state estimation in simulation-based filtering", 2001): each copy is drawn around its parent shrunk
+        towards the weighted mean, x' = a x + (1 - a) mean + h sd N(0, 1), a = sqrt(1 - h^2), so the cloud keeps
+        the weighted mean and variance it had before resampling. A state that no scan has informed yet (a gyro
+        scale while the crawler walks straight) then keeps its prior spread, instead of collapsing to one
+        ancestor's value by the genealogy of the poses that resampling selects."""
+        mean = float(w @ x)
+        sd = math.sqrt(max(float(w @ (x - mean) ** 2), 0.0))
+        x[dst] = x[src]
+        h = STATE_SHRINK_H
+        a = math.sqrt(1.0 - h * h)
+        x[:] = a * x + (1.0 - a) * mean + h * sd * self.rng.standard_normal(self.n)
 
     # -- estimates ----------------------------------------------------------------------------------------------
     @property

@@ -49,20 +49,37 @@ def wrap_angle(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@njit(cache=True, inline="always")
+def _step_pose(poses, i, d0, d1, d2):
+    """Pose i moved by the body-frame step (d0, d1, d2): translate, then rotate."""
+    c = math.cos(poses[i, 2])
+    s = math.sin(poses[i, 2])
+    poses[i, 0] += c * d0 - s * d1
+    poses[i, 1] += s * d0 + c * d1
+    poses[i, 2] = wrap_angle(poses[i, 2] + d2)
+
+
 @njit(cache=True)
 def propagate(poses, eps, mean, chol):
     """Sample the motion model in place: delta = mean + chol @ eps_i (body frame), then translate, then rotate:
     x' = x + cos(th) dx - sin(th) dy, y' = y + sin(th) dx + cos(th) dy, th' = wrap(th + dth).
     One thread: about 20 ns a particle, less than waking the thread pool costs."""
     for i in range(poses.shape[0]):
-        d0 = mean[0] + chol[0, 0] * eps[i, 0] + chol[0, 1] * eps[i, 1] + chol[0, 2] * eps[i, 2]
-        d1 = mean[1] + chol[1, 0] * eps[i, 0] + chol[1, 1] * eps[i, 1] + chol[1, 2] * eps[i, 2]
-        d2 = mean[2] + chol[2, 0] * eps[i, 0] + chol[2, 1] * eps[i, 1] + chol[2, 2] * eps[i, 2]
-        c = math.cos(poses[i, 2])
-        s = math.sin(poses[i, 2])
-        poses[i, 0] += c * d0 - s * d1
-        poses[i, 1] += s * d0 + c * d1
-        poses[i, 2] = wrap_angle(poses[i, 2] + d2)
+        _step_pose(poses, i,
+                   mean[0] + chol[0, 0] * eps[i, 0] + chol[0, 1] * eps[i, 1] + chol[0, 2] * eps[i, 2],
+                   mean[1] + chol[1, 0] * eps[i, 0] + chol[1, 1] * eps[i, 1] + chol[1, 2] * eps[i, 2],
+                   mean[2] + chol[2, 0] * eps[i, 0] + chol[2, 1] * eps[i, 1] + chol[2, 2] * eps[i, 2])
+
+
+@njit(cache=True)
+def propagate_each(poses, eps, means, chol):
+    """propagate with a mean per particle (means (N, 3)): each particle's step through its own motion errors
+    (FastSLAM's gyro and gait states)."""
+    for i in range(poses.shape[0]):
+        _step_pose(poses, i,
+                   means[i, 0] + chol[0, 0] * eps[i, 0] + chol[0, 1] * eps[i, 1] + chol[0, 2] * eps[i, 2],
+                   means[i, 1] + chol[1, 0] * eps[i, 0] + chol[1, 1] * eps[i, 1] + chol[1, 2] * eps[i, 2],
+                   means[i, 2] + chol[2, 0] * eps[i, 0] + chol[2, 1] * eps[i, 1] + chol[2, 2] * eps[i, 2])
 
 
 @njit(cache=True, inline="always")

@@ -23,7 +23,11 @@ def wrap_angle(a):
 
 
 def propagate(poses, eps, mean, chol):
-    d = mean[None, :] + eps @ chol.T
+    propagate_each(poses, eps, np.broadcast_to(mean, poses.shape), chol)
+
+
+def propagate_each(poses, eps, means, chol):
+    d = means + eps @ chol.T
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     poses[:, 0] += c * d[:, 0] - s * d[:, 1]
     poses[:, 1] += s * d[:, 0] + c * d[:, 1]
