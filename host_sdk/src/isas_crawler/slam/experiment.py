@@ -176,7 +176,9 @@ def make_filter(particles: int, calibration=None, *, start=(0.0, 0.0, 0.0), wall
     the map-aware motion model (FastSLAM), on by default with the crawler's body (sim.BODY_RADIUS): walls stop the
     real and the simulated crawler, so each particle's own walls stop it too; None turns it off. cone: the
     filter's opening angle of every beam (rad; FILTER_CONE; None: the calibration's). proposal: a
-    slam.proposal.Proposal (default: the motion model for the four sonars, docs/slam.md)."""
+    slam.proposal.Proposal (default: the motion model for the four sonars, docs/slam.md). gyro_model, gait_model,
+    ess_floor: FastSLAM's gyro, gait and ess_floor (per-particle motion-error states, adaptive tempering; off by
+    default: measured no better in the physical world, docs/slam.md "Session 8")."""
     from ..calibration import default_calibration
 
     cal = calibration or default_calibration()
@@ -222,6 +224,9 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     map_model: the published map's model (publish.MapModel; None: its defaults). The metrics' map_* figures are
     the best particle's own map (what the filter localises on); published_map_* are the map rebuilt at the end
     from the best particle's path and every reading (publish.rebuild_map, GMapping's way), the map a user gets.
+    gyro_model, gait_model, ess_floor: as make_filter's. gyro_sigma: the white error of a gyro turn the filter is
+    told (None: the ideal world's gyro tells its crawler.gyro_sigma; in the physical world the filter's own model,
+    FastSLAM.predict's default).
     """
     from .. import sim as simmod
     from ..calibration import default_calibration
