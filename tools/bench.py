@@ -45,6 +45,22 @@ def laser():
     return rows, result
 
 
+def laser_cost():
+    """The laser filter's CPU per particle per scan on the Intel log's first 100 scans, in parts, and the hill
+    climb's cache against none (one run, the same poses)."""
+    from isas_crawler.datasets import bench
+    r = bench.cost()
+    rows = [("laser per particle per scan", f"{r['ms_per_particle_scan']:.2f} ms",
+             f"{r['particles']} particles, Intel's first {r['scans']} scans, {r['bytes_per_particle']} B/particle"),
+            ("laser match (GMapping's climb)", f"{r['match_ms']:.2f} ms",
+             f"{r['cache_speedup']:.1f}x faster than without its cache ({r['match_no_cache_ms']:.2f} ms), "
+             f"same poses: {r['cache_same_poses']}"),
+            ("laser map update", f"{r['map_update_ms']:.2f} ms", "per particle per scan"),
+            ("laser mean end points", f"{r['hit_update_ms']:.3f} ms", "per particle per scan"),
+            ("laser resampling copy", f"{r['resample_copy_ms']:.2f} ms", "per particle copied (map + end points)")]
+    return rows, r
+
+
 def twin():
     from isas_crawler.twin import bench
     return bench.run()
@@ -58,8 +74,8 @@ def physics():
 
 def main():
     table, results = [], {}
-    for name, part in (("firmware_size", firmware_size), ("slam", slam), ("laser", laser), ("twin", twin),
-                       ("physics", physics)):
+    for name, part in (("firmware_size", firmware_size), ("slam", slam), ("laser", laser), ("laser_cost", laser_cost),
+                       ("twin", twin), ("physics", physics)):
         print(f"bench: {name} ...", file=sys.stderr, flush=True)
         rows, results[name] = part()
         table += rows

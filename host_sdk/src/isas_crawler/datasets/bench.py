@@ -3,8 +3,9 @@ particle count the median over seeds of Kümmerle's metric and of the realtime f
 
     python -m isas_crawler.datasets.bench [--particles 30,100,1000] [--seeds 5] [--first-half] [--jobs 2]
 
-`make bench` runs 30 particles over 5 seeds. --first-half runs the first half of the used scans only (and scores
-the relations that fall in it): the half on which the parameters were chosen.
+`make bench` runs 30 particles over 5 seeds, and `cost`: the CPU per particle per scan, in parts. --first-half runs
+the first half of the used scans only (and scores the relations that fall in it): the half on which the parameters
+were chosen.
 """
 from __future__ import annotations
 
@@ -55,6 +56,60 @@ def one_run(args):
     first = len(select_scans(scans, cfg.min_travel, cfg.min_turn)) // 2 if first_half else None
     r = run_log(str(log), particles=n, seed=seed, relations=read_relations(rel), scans=scans, first=first, cfg=cfg)
     return {**r.summary(), "seed": seed}
+
+
+def cost(particles=30, first=100, seed=0, repeat=3):
+    """CPU per particle per scan (ms, process time: run with NUMBA_NUM_THREADS=1): the filter over the first
+    `first` used scans of the Intel log, then the next scan's parts on the filter as it stands, each the best of
+    `repeat`: GMapping's match with the climb's cache and without it (the same results), the map update, the mean
+    end points' update, and a resampling copy (map and mean end points, per particle copied)."""
+    import numpy as np
+    from ..slam import kernels, proposal
+    from ..slam.beams import beam_array, range_array
+    from ..slam.sensor_model import MODE_MAP_ONLY
+    from .carmen import read_carmen, with_odometry
+    from .run import LaserFilter, beams_of, odometry_step, run_log, select_scans
+    log, _ = intel_paths()
+    scans = with_odometry(read_carmen(log))
+    cfg = LaserFilter()
+    used = select_scans(scans, cfg.min_travel, cfg.min_turn)
+    run_log(str(log), particles=2, seed=seed, scans=scans, first=3, cfg=cfg)  # compiled (or loaded) first
+    t = time.process_time()
+    slam = run_log(str(log), particles=particles, seed=seed, scans=scans, first=first, cfg=cfg).slam
+    whole = (time.process_time() - t) * 1e3 / (particles * first)
+    beams = beam_array(beams_of(used[first], cfg))
+    z = range_array(used[first].ranges, len(beams))
+    ends = proposal.scan_ends(beams, z, slam.grid.res)
+    mean, _ = odometry_step(used[first - 1].odom, used[first].odom, cfg)
+    start = slam.poses.copy()
+    kernels.propagate(start, np.zeros_like(start), mean, np.zeros((3, 3)))
+    settings, g, n = slam._settings, slam.grid.geometry, slam.n
+
+    def best(fn):
+        times = []
+        for _ in range(repeat):
+            t = time.process_time()
+            fn()
+            times.append(time.process_time() - t)
+        return min(times) * 1e3
+
+    def match(ways):
+        poses = start.copy()
+        proposal.gm_match(slam.maps, slam.hits, g, poses, ends, settings, np.zeros(n), np.zeros(n, np.int64), ways)
+        return poses
+
+    same = np.array_equal(match(proposal.CACHE_WAYS), match(0))
+    cached, uncached = best(lambda: match(proposal.CACHE_WAYS)), best(lambda: match(0))
+    model = slam.model.arrays(MODE_MAP_ONLY)  # as the filter updates the maps after a match
+    mapped = best(lambda: kernels.scan_update(slam.maps, g, start, beams, z, model, np.zeros(n)))
+    hits = best(lambda: proposal.hit_update(slam.hits, g, start, ends))
+    src, dst = np.arange(n // 2), np.arange(n // 2, 2 * (n // 2))
+    copied = best(lambda: (kernels.copy_maps(slam.maps, src, dst),
+                           kernels.copy_maps(slam.hits.reshape(n, -1).view(np.int8), src, dst)))
+    return {"particles": n, "scans": first, "ms_per_particle_scan": whole, "match_ms": cached / n,
+            "match_no_cache_ms": uncached / n, "cache_speedup": uncached / cached, "cache_same_poses": bool(same),
+            "map_update_ms": mapped / n, "hit_update_ms": hits / n, "resample_copy_ms": copied / max(len(src), 1),
+            "bytes_per_particle": slam.bytes_per_particle, "grid": list(slam.grid.shape)}
 
 
 def run(particles=(30,), seeds=5, first_half=False, jobs=1, progress=None):
@@ -108,7 +163,11 @@ def main(argv=None):
     p.add_argument("--first-half", action="store_true")
     p.add_argument("--jobs", type=int, default=1, help="worker processes, one numba thread each")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--cost", action="store_true", help="the CPU per particle per scan, in parts (bench.cost)")
     a = p.parse_args(argv)
+    if a.cost:
+        print(json.dumps(cost(int(a.particles.split(",")[0])), indent=1))
+        return 0
     result = run(tuple(int(v) for v in a.particles.split(",")), a.seeds, a.first_half, a.jobs)
     print(json.dumps(result, indent=1) if a.json else table(result))
     return 0

@@ -366,21 +366,22 @@ CACHE_WAYS = 4  # gm_score_cached keeps each beam's candidates for this many cel
 
 
 @njit(cache=True)
-def gm_cache(n_beams, kernel):
-    """A fresh cache for gm_score_cached: keys (B, W, 4) int64 (end cell and back offset), counts (B, W) int64
-    (-1: empty), px and py (B, W, M) float64 (the candidates' mean end points), used (B, W) int64 (the evaluation
-    that used the way last) and clock (1,) int64 (evaluations so far); W = CACHE_WAYS, M = (2 kernel + 1)^2
-    candidates at most."""
+def gm_cache(n_beams, kernel, ways=CACHE_WAYS):
+    """A fresh cache for gm_score_cached: keys (B, W, 4) int64 (end cell and back offset), counts (B, V) int64
+    (-1: empty), px and py (B, V, M) float64 (the candidates' mean end points), used (B, V) int64 (the evaluation
+    that used the way last) and clock (1,) int64 (evaluations so far); W = ways, V = max(ways, 1) (ways 0: no
+    reuse, every evaluation finds its candidates again, as without a cache), M = (2 kernel + 1)^2 at most."""
     m = (2 * kernel + 1) ** 2
-    return (np.zeros((n_beams, CACHE_WAYS, 4), dtype=np.int64), np.full((n_beams, CACHE_WAYS), -1, dtype=np.int64),
-            np.empty((n_beams, CACHE_WAYS, m)), np.empty((n_beams, CACHE_WAYS, m)),
-            np.zeros((n_beams, CACHE_WAYS), dtype=np.int64), np.zeros(1, dtype=np.int64))
+    v = max(ways, 1)
+    return (np.zeros((n_beams, ways, 4), dtype=np.int64), np.full((n_beams, v), -1, dtype=np.int64),
+            np.empty((n_beams, v, m)), np.empty((n_beams, v, m)), np.zeros((n_beams, v), dtype=np.int64),
+            np.zeros(1, dtype=np.int64))
 
 
 @njit(cache=True)
 def gm_score_cached(cells, hits, grid, x, y, th, ends, settings, cache):
     """gm_score (the same sums, bit for bit) on one map with a cache (gm_cache) of each beam's candidates: a beam
-    whose end cell and back offset are those of one of its last CACHE_WAYS evaluations on this map reuses their
+    whose end cell and back offset are those of an evaluation its cache's ways still hold on this map reuses their
     mean end points and only measures its distance to them. The hill climb's later steps are below a cell, so
     most beams keep their cells from one evaluation to the next. A cache belongs to one map and one scan."""
     keys, counts, px, py, used, clock = cache
@@ -399,19 +400,20 @@ def gm_score_cached(cells, hits, grid, x, y, th, ends, settings, cache):
     for b in range(ends.shape[0]):
         ex, ey, ei, ej, fi, fj = _end_cell(grid, x, y, c, s, ends, b, inv)
         w = -1
-        for v in range(CACHE_WAYS):
+        for v in range(keys.shape[1]):
             if (counts[b, v] >= 0 and keys[b, v, 0] == ei and keys[b, v, 1] == ej and keys[b, v, 2] == fi
                     and keys[b, v, 3] == fj):
                 w = v
                 break
         if w < 0:  # a miss: into the least recently used way (an empty one first)
             w = 0
-            for v in range(1, CACHE_WAYS):
+            for v in range(1, keys.shape[1]):
                 if used[b, v] < used[b, w]:
                     w = v
             counts[b, w] = _gm_candidates(cells, hits, grid, ei, ej, fi, fj, k, q_occ, hit_q, unit, px[b, w],
                                           py[b, w])
-            keys[b, w, 0], keys[b, w, 1], keys[b, w, 2], keys[b, w, 3] = ei, ej, fi, fj
+            if keys.shape[1]:
+                keys[b, w, 0], keys[b, w, 1], keys[b, w, 2], keys[b, w, 3] = ei, ej, fi, fj
         used[b, w] = clock[0]
         best = math.inf
         for m in range(counts[b, w]):
@@ -431,17 +433,17 @@ def gm_score_cached(cells, hits, grid, x, y, th, ends, settings, cache):
 def gm_score(cells, hits, grid, x, y, th, ends, settings):
     """(score, log-likelihood, beams that found a cell) of one pose: the sums described above (gm_score_cached with
     a fresh cache)."""
-    cache = gm_cache(ends.shape[0], int(settings[S_KERNEL]))
+    cache = gm_cache(ends.shape[0], int(settings[S_KERNEL]), 0)
     return gm_score_cached(cells, hits, grid, x, y, th, ends, settings, cache)
 
 
 @njit(cache=True)
-def gm_optimize(cells, hits, grid, x, y, th, ends, settings):
+def gm_optimize(cells, hits, grid, x, y, th, ends, settings, ways=CACHE_WAYS):
     """GMapping's ScanMatcher::optimize: from (x, y, th), the best of the six moves +-step in map x, y and heading
     replaces the pose while it raises the score; when none does, the steps halve, until they have halved `refine`
     times and no move helps (at most max_iter rounds). Returns the pose and its score. Every evaluation is
-    gm_score's (through gm_score_cached, one cache for the climb)."""
-    cache = gm_cache(ends.shape[0], int(settings[S_KERNEL]))
+    gm_score's (through gm_score_cached, one cache of `ways` ways for the climb)."""
+    cache = gm_cache(ends.shape[0], int(settings[S_KERNEL]), ways)
     cur = gm_score_cached(cells, hits, grid, x, y, th, ends, settings, cache)[0]
     best = -1.0
     st, sr = settings[S_STEP_T], settings[S_STEP_R]
@@ -467,12 +469,14 @@ def gm_optimize(cells, hits, grid, x, y, th, ends, settings):
 
 
 @njit(cache=True, parallel=True)
-def gm_match(maps, hits, grid, poses, ends, settings, loglik, matched):
+def gm_match(maps, hits, grid, poses, ends, settings, loglik, matched, ways=CACHE_WAYS):
     """GMapping's scanMatch for every particle (parallel over particles): poses (the motion samples) in, the matched
-    poses out where the match held; loglik: the likelihood at the final pose (untempered); matched: 1 or 0."""
+    poses out where the match held; loglik: the likelihood at the final pose (untempered); matched: 1 or 0. ways:
+    the climb's cache (gm_cache; 0 for none, the same results slower, for benchmarks)."""
     n_min = settings[S_MIN_MATCHED] * ends.shape[0]
     for p in prange(maps.shape[0]):
-        x, y, th, _ = gm_optimize(maps[p], hits[p], grid, poses[p, 0], poses[p, 1], poses[p, 2], ends, settings)
+        x, y, th, _ = gm_optimize(maps[p], hits[p], grid, poses[p, 0], poses[p, 1], poses[p, 2], ends, settings,
+                                  ways)
         _, ll, n = gm_score(maps[p], hits[p], grid, x, y, th, ends, settings)
         if ends.shape[0] > 0 and n >= n_min:
             poses[p, 0], poses[p, 1], poses[p, 2] = x, y, th
