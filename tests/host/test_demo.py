@@ -115,3 +115,18 @@ def test_gui_logic_drives_the_firmware_in_the_twin(tmp_path):
     finally:
         g.close()
     assert g.target is None  # the twin was stopped
+
+
+def test_the_twin_target_waits_for_a_twin_slower_than_real_time():
+    """On a loaded host the rig's simulated time runs slower than the wall clock (a third of it was seen at load 9
+    on the 2-core machine); the twin target's replies are allowed for that (targets.TWIN_REPLY_TIMEOUT_S), so a
+    gait that takes longer than the robot's 5 s + 2 x 3.8 s still ends as a MOVE, here with the rig at 0.3 x."""
+    from isas_crawler.control import targets
+    need_twin_parts()
+    t = targets.open_twin(load_scene(default_scene_path()), speed=0.3)
+    try:
+        assert t.crawler.timeout == targets.TWIN_REPLY_TIMEOUT_S
+        result = t.crawler.forward()
+        assert result.done == 1 and result.duration > 3.0  # simulated seconds: 12.7 s of wall time at 0.3 x
+    finally:
+        t.close()

@@ -13,6 +13,10 @@ from typing import Callable
 from ..checkout import FIRMWARE_ELF as DEFAULT_ELF, RIG_BINARY as DEFAULT_RIG
 
 WORLD_QUIET_S = 0.15  # the twin's world has taken a motion's last servo pulses once its pose is still this long
+# Seconds per reply from the twin (a MOVE gets twice its gait on top, Crawler.gait_time_factor), not the robot's 5:
+# the twin's simulated time runs at its speed only while the host has the cycles, and on a loaded 2-core host the
+# rig ran at a third of real time, so a 3.8 s gait took more than the robot's 12.6 s (a demo stopped at step 28)
+TWIN_REPLY_TIMEOUT_S = 30.0
 
 
 class TargetError(RuntimeError):
@@ -75,7 +79,8 @@ def open_twin(scene, seed=0, speed=1.0, firmware=None, rig=None, calibration=Non
         raise TargetError(f"the twin did not start: {e}") from e
     try:
         password = twin.auth[1] if twin.auth else None
-        crawler = Crawler.connect(twin.url, password=password, calibration=calibration, log=log)
+        crawler = Crawler.connect(twin.url, password=password, calibration=calibration, log=log,
+                                  timeout=TWIN_REPLY_TIMEOUT_S)
     except Exception:
         twin.stop()
         raise
