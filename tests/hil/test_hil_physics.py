@@ -1,6 +1,8 @@
 """The twin's physical world (issue 13): each ping's echo comes from the same HC-SR04 acoustics as SimCrawler's,
 through the rig's per-ping echo queue and the real firmware; its walk has the walking errors."""
 
+import time
+
 import numpy as np
 
 from hil_helpers import settled
@@ -185,3 +187,53 @@ def test_the_sdk_follows_a_drifting_gyro_offset_through_the_firmware(fresh_twin)
         assert abs(lagging - scaled) > np.radians(0.5), rows
     finally:
         crawler.close()
+
+
+def test_a_busy_world_holds_the_twins_time_and_a_turn_still_reaches_the_yaw_sum(fresh_twin):
+    """The world takes a lease on the rig's time (world.LEASE_S, rig `lease`): while its poll cannot run (here: a
+    host so busy that the world's step is blocked for 0.6 s of wall time in the middle of a turn), simulated time
+    stops at most LEASE_S after the last poll instead of running on without the world; so the turn, its
+    end-of-motion slip included, is still in the firmware's sum of the z rate: the SDK's corrected turn is the
+    scaled true turn. Once the world is stopped, the rig runs free of the lease again."""
+    import threading
+    from isas_crawler import kinematics
+    from isas_crawler.motion_model import GYRO_REST_READS, GyroZero
+    from isas_crawler.physics import GyroErrors
+    from isas_crawler.twin import world as worldmod
+    twin = fresh_twin(seed=5, physics=Physics(), motion_noise=None)
+    world = twin.world
+    assert twin.rig.lease()["lease_us"] == int(worldmod.LEASE_S * 1e6)
+    crawler = Crawler.connect(twin.url, password="arduino", timeout=30)
+    try:
+        zero = GyroZero()
+        for _ in range(GYRO_REST_READS):
+            zero.rest(crawler.imu())
+        before = world.true_pose[2]
+        stalls = twin.rig.lease()["stalls"]
+        blocked = {}
+
+        def busy_host():
+            time.sleep(1.0)                            # mid-gait (a turn takes 3.8 s of simulated time)
+            with world._step_lock:                     # the world's poll (and the REST front's) cannot run
+                t0 = twin.rig.time_us()
+                time.sleep(0.6)
+                blocked["sim_us"] = twin.rig.time_us() - t0
+        t = threading.Thread(target=busy_host)
+        t.start()
+        result = crawler.walk("turn_left")
+        t.join()
+        true_turn = float(kinematics.wrap(world.wait_rest()[2] - before))
+        settled(twin)
+        for _ in range(GYRO_REST_READS):
+            zero.rest(crawler.imu())
+        corrected = zero.correct(crawler.imu().turn, result.duration)
+        # simulated time stood still within the lease (plus a slice, 1 ms), though the wall clock went on 0.6 s
+        assert blocked["sim_us"] <= worldmod.LEASE_S * 1e6 + 2000, blocked
+        assert twin.rig.lease()["stalls"] > stalls
+        span = result.duration + 0.3
+        left = 4 * GyroErrors().sample_sigma * (span / np.sqrt(zero.n) + np.sqrt(0.01 * span))
+        assert abs(corrected - true_turn * (1 + world.gyro.scale)) < np.radians(0.15) + 0.02 * abs(true_turn) + left
+    finally:
+        crawler.close()
+    world.stop()
+    assert twin.rig.lease()["lease_us"] == 0

@@ -161,6 +161,16 @@ static run_t c_speed(int argc, char **argv, out_t *o)
 	return reply(o, "ok target=%g", x);
 }
 
+static run_t c_lease(int argc, char **argv, out_t *o)
+{
+	(void)argc;
+	uint64_t us;
+	if (p_u64(argv[1], &us) || us > 10000000u)
+		return range(o, "lease 0..10000000 us (0 = none)");
+	rig_lease_set(us);
+	return reply(o, "ok lease_us=%llu", (unsigned long long)us);
+}
+
 /* ---- sonars ---- */
 static int parse_range_tok(const char *t, int *has, double *mm)
 {
@@ -417,6 +427,7 @@ static run_t c_servo(int argc, char **argv, out_t *o)
 {
 	if (strcmp(argv[1], "trace") || (argc == 3) || (argc == 4 && strcmp(argv[2], "since")))
 		return syntax(o);
+	rig_lease_renew();   /* a poll of the servo trace is the world keeping up: the lease runs on from now */
 	if (argc == 2) {
 		servo_trace(0, 0, o->buf, o->n);
 		return RUN_ON;
@@ -570,6 +581,7 @@ static const command_t commands[] = {
 	{"ping", 0, 0, c_ping, "ping", NULL},
 	{"time", 0, 0, c_time, "time", NULL},
 	{"speed", 0, 1, c_speed, "speed [X]", rig_speed_report},
+	{"lease", 0, 1, c_lease, "lease [US]", rig_lease_report},
 	{"range", 2, 2, c_range, "range S MM|none", NULL},
 	{"ranges", 0, SONAR_COUNT, c_ranges, "ranges [A B C D] (each MM or none)", ranges_report},
 	{"echoes", 0, CONTROL_MAX_ARGS - 1, c_echoes, "echoes [S MM|WIDTHus|none ... | S|all clear]", sonar_queue_report},

@@ -32,6 +32,10 @@ static const char *reset_cause;               /* set by the rig's own resets; NU
 static uint64_t anchor_wall, anchor_sim, start_wall, start_sim;
 static uint64_t win_wall, win_sim;
 static double win_ratio = -1;
+/* the lease (command `lease US`): simulated time runs at most lease_us past the last renewal (a `servo trace`, the
+ * world's poll), so a world on a busy host never falls behind the core by more; 0 = no lease */
+static uint64_t lease_us, lease_until, lease_stalls, lease_stalled_us, lease_stall_wall;
+static int lease_stalled;
 
 void rig_log(const char *fmt, ...)
 {
@@ -122,6 +126,30 @@ int rig_release(void)
 int rig_halted(void) { return halted; }
 int rig_held(void) { return held; }
 
+
+void rig_lease_set(uint64_t us)
+{
+	lease_us = us;
+	lease_until = clock_us() + us;
+}
+
+void rig_lease_renew(void)
+{
+	if (lease_us)
+		lease_until = clock_us() + lease_us;
+}
+
+static int lease_expired(void)
+{
+	return lease_us && clock_us() >= lease_until;
+}
+
+void rig_lease_report(char *buf, size_t n)
+{
+	snprintf(buf, n, "ok lease_us=%llu until_us=%llu stalls=%llu stalled_wall_us=%llu",
+			(unsigned long long)lease_us, (unsigned long long)lease_until, (unsigned long long)lease_stalls,
+			(unsigned long long)lease_stalled_us);
+}
 
 void rig_speed_set(double x)
 {
@@ -470,6 +498,21 @@ static void pace(void)
 		reanchor();          /* a stopped core's time stands still: no catching up after `reset` */
 		return;
 	}
+	if (lease_expired()) {
+		/* the world has not polled within its lease: simulated time stands still until it does */
+		if (!lease_stalled) {
+			lease_stalled = 1;
+			lease_stalls++;
+			lease_stall_wall = wall_us();
+		}
+		wait_fds(1000);
+		return;
+	}
+	if (lease_stalled) {
+		lease_stalled = 0;
+		lease_stalled_us += wall_us() - lease_stall_wall;
+		reanchor();          /* the wait was not simulated time: no catching up after it */
+	}
 	double ahead = pacing_ahead_us();
 	if (ahead > 0)
 		wait_fds((uint64_t)ahead);
@@ -483,7 +526,7 @@ static int run(const options_t *o)
 	start_sim = win_sim = clock_us();
 	reanchor();
 	for (;;) {
-		if (!halted && pacing_ahead_us() <= 0)     /* held in reset is not halted: time passes */
+		if (!halted && !lease_expired() && pacing_ahead_us() <= 0)  /* held in reset is not halted: time passes */
 			run_slice();
 		uart_service();
 		if (control_service())

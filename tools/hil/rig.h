@@ -175,6 +175,9 @@ int rig_release(void);                /* RESET let go: the program starts (EXTRF
 int rig_held(void);
 void rig_speed_report(char *buf, size_t n);
 void rig_speed_set(double x);
+void rig_lease_set(uint64_t us);
+void rig_lease_renew(void);
+void rig_lease_report(char *buf, size_t n);
 int rig_halted(void);
 void rig_log(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 

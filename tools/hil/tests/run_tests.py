@@ -91,7 +91,8 @@ class Control(unittest.TestCase):
                                 ("gyro 1 2 3", "syntax"), ("gyro_errors 1", "syntax"),
                                 ("gyro_errors 0 -1", "range"), ("gyro_errors 0 1 -3", "range"),
                                 ("speed -1", "range"), ("eeprom 1024", "range"), ("eeprom_write 0 abc", "range"),
-                                ("servo trace since x", "range"), ("seed -5", "range"), ("", "syntax")]:
+                                ("servo trace since x", "range"), ("seed -5", "range"), ("lease -1", "range"),
+                                ("lease 20000000", "range"), ("lease 1 2", "syntax"), ("", "syntax")]:
                 rep = r.request(bad)
                 self.assertTrue(rep.startswith("err " + reason), (bad, rep))
             self.assertTrue(r.request("x" * 300).startswith("err syntax line longer"))
@@ -451,6 +452,33 @@ class Cpu(unittest.TestCase):
             r.command("reset").line
             self.assertEqual(r.wait_event("reset")["cause"], "command")
             self.assertEqual(r.port.line(), "probe")
+
+
+class Lease(unittest.TestCase):
+    def test_simulated_time_waits_for_the_lease_to_be_renewed(self):
+        """`lease US`: simulated time runs at most US past the last `servo trace` (the world's poll), then stands
+        still until the next one, and goes on from there; `lease 0` lets it run free again."""
+        with start("probe") as r:                            # free-running: as fast as the host allows
+            r.port.line()
+            self.assertEqual(r.command("lease").values["lease_us"], "0")
+            self.assertEqual(r.command("lease 50000").line, "ok lease_us=50000")
+            r.command("servo trace").line                    # a poll: the lease runs 50 ms from now
+            t0 = int(r.command("time").values["t_us"])
+            time.sleep(0.3)                                  # free-running, the core would be seconds on by now
+            t1 = int(r.command("time").values["t_us"])
+            self.assertLessEqual(t1 - t0, 50000 + 1000)      # one slice (1 ms) may overrun the lease
+            self.assertEqual(int(r.command("time").values["t_us"]), t1)   # and it stands still
+            f = r.command("lease").values
+            self.assertGreaterEqual(int(f["stalls"]), 1)
+            r.command("servo trace").line                    # renewed: another 50 ms, no more
+            time.sleep(0.2)
+            t2 = int(r.command("time").values["t_us"])
+            self.assertGreater(t2, t1)
+            self.assertLessEqual(t2 - t1, 50000 + 2000)
+            self.assertEqual(r.command("ping").line, "ok pong")  # the channel serves while time stands still
+            r.command("lease 0").line
+            time.sleep(0.2)
+            self.assertGreater(int(r.command("time").values["t_us"]) - t2, 100000)      # free again
 
 
 class Clock(unittest.TestCase):

@@ -12,7 +12,6 @@ from typing import Callable
 
 from ..checkout import FIRMWARE_ELF as DEFAULT_ELF, RIG_BINARY as DEFAULT_RIG
 
-WORLD_QUIET_S = 0.15  # the twin's world has taken a motion's last servo pulses once its pose is still this long
 # Seconds per reply from the twin (a MOVE gets twice its gait on top, Crawler.gait_time_factor), not the robot's 5:
 # the twin's simulated time runs at its speed only while the host has the cycles, and on a loaded 2-core host the
 # rig ran at a third of real time, so a 3.8 s gait took more than the robot's 12.6 s (a demo stopped at step 28)
@@ -87,12 +86,12 @@ def open_twin(scene, seed=0, speed=1.0, firmware=None, rig=None, calibration=Non
     world = twin.world
 
     def truth():
-        # the REST reply comes when the gait is done; the world may still be taking the last pulses
+        # the REST reply comes when the gait is done; the world may still be taking the last pulses and, once the
+        # servos rest (in simulated time), drawing the motion's walking errors
         try:
-            world.wait_idle(quiet_s=WORLD_QUIET_S, timeout=5.0)
+            return world.wait_rest(timeout=TWIN_REPLY_TIMEOUT_S)
         except TimeoutError:
-            pass  # still moving after 5 s: take the pose as it is (the error then shows it)
-        return world.true_pose
+            return world.true_pose  # still moving: take the pose as it is (the error then shows it)
 
     t = Target("twin", crawler, truth, f"digital twin at {twin.url} ({elf.name}, scene {scene.name!r})",
                [twin.stop, crawler.close])

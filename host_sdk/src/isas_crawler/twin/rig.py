@@ -262,6 +262,13 @@ class Rig:
     def set_speed(self, factor):
         self.command(f"speed {factor:g}")
 
+    def lease(self, us=None):
+        """Simulated time runs at most `us` past the last `servo trace` (the world's poll), 0: no lease; with no
+        argument, the report {'lease_us', 'until_us', 'stalls', 'stalled_wall_us'} (rig.md)."""
+        if us is None:
+            return {k: int(v) for k, v in self.command("lease").values.items()}
+        return self.command(f"lease {int(us)}").int("lease_us")
+
     def set_ranges(self, ranges_mm):
         """Four distances in mm (None: nothing in range)."""
         words = ["none" if r is None else str(int(round(r))) for r in ranges_mm]

@@ -45,6 +45,12 @@ POLL_MIN_S = 0.005      # wall seconds: the fastest the world polls (and a free-
 # 10 ms samples), instead of letting it run past the firmware's 300 ms of settling after a gait; and frames after a
 # gap in the pulses (a reset, a halted CPU), which span the gap, do not play out over seconds of later time.
 GYRO_LAG_S = 0.15
+# The world's lease on the rig's time (rig `lease`): simulated time runs at most this far past the world's last
+# poll, so a poll can come at most this late however busy the host is (the core waits for it): the servos' rest
+# (MOTION_REST_S) is seen, the motion's walking errors drawn and their rotation played (GYRO_LAG_S) inside the
+# firmware's 300 ms of settling. Without it a loaded host (load 9 on 2 cores) lost 0.5-2.7° of a turn from the
+# firmware's sum on a quarter of the demo's motions.
+LEASE_S = 0.08
 GYRO_SEGMENT_MIN_S = 2 * limits.IMU_YAW_PERIOD_MS / 1000
 # A servo does not follow pulse changes inside its dead band (hobby servos: 1-8 µs); the firmware's edges jitter by
 # ±1 µs, which must not walk the crawler.
@@ -447,6 +453,7 @@ class World:
     def start(self):
         self.push_ranges()
         self.push_imu()
+        self.rig.lease(int(LEASE_S * 1e6))  # from now on the core waits for the world's polls (LEASE_S)
         self._thread = threading.Thread(target=self._run, name="twin-world", daemon=True)
         self._thread.start()
         return self
@@ -470,6 +477,25 @@ class World:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
+            try:
+                if self.rig.running:
+                    self.rig.lease(0)  # no world polls any more: the rig's time must not wait for them
+            except Exception as exc:  # a rig on its way down: nothing to release
+                log.debug("lease not released: %r", exc)
+
+    def wait_rest(self, timeout=10.0):
+        """Wait until the world has seen the servos at rest (MOTION_REST_S of unchanged frames, simulated time)
+        and applied the ended motion's walking errors; returns the true pose. After a MOVE's reply this is the
+        pose the scan is taken at, whatever the host's load (wait_idle's quiet time is wall time)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._lock:
+                done = self.servos_resting and self._motion is None
+            if done:
+                return self.true_pose
+            if time.monotonic() >= deadline:
+                raise TimeoutError(f"the servos still moving after {timeout} s")
+            time.sleep(self.poll_s)
 
     def wait_idle(self, quiet_s=0.3, timeout=10.0):
         """Poll until the pose has not changed for quiet_s (a motion's last pulses are consumed)."""
