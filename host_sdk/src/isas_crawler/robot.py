@@ -216,12 +216,42 @@ def _err_dict(e: CrawlerError) -> dict:
 
 
 class Crawler(BaseCrawler):
-    """A crawler behind a transport (REST or serial); see Crawler.connect."""
+    """A crawler behind a transport (REST or serial); see Crawler.connect.
 
-    def __init__(self, transport, **kw):
+    settle_yaw (default on): a MOVE returns only once the firmware's sum of the z rate (IMU yaw_cdeg) has ended,
+    IMU_YAW_SETTLE_MS of the robot's own clock (STATUS up_ms) past the MOVE's reply. The firmware's ping loop
+    does not run the sum's sampler, so a scan sent at once froze it, and the sum then took its last sampled rate
+    for the rest of the settling: a twin's turn was off by up to 1.1° when that sample caught the motion's end
+    (docs/twin.md)."""
+
+    def __init__(self, transport, settle_yaw=True, **kw):
         super().__init__(**kw)
         self.transport = transport
+        self.settle_yaw = bool(settle_yaw)
         self._log("start", target=getattr(transport, "url", ""), transport=type(transport).__name__)
+
+    def _after_move(self, result: MoveResult):
+        if self.settle_yaw:
+            self.wait_yaw_settled()
+
+    def wait_yaw_settled(self) -> None:
+        """Wait until the robot's clock is IMU_YAW_SETTLE_MS past now (a MOVE's reply comes at its gait's end, so
+        its yaw sum has ended then), reading STATUS; a firmware whose clock does not move (or a STATUS that fails)
+        ends the wait after the crawler's timeout, with a note in the run log."""
+        deadline = time.monotonic() + self.timeout
+        try:
+            until = self.status().uptime + limits.IMU_YAW_SETTLE_MS / 1000.0
+            while True:
+                left = until - self.status().uptime
+                if left <= 0:
+                    return
+                if time.monotonic() >= deadline:
+                    break
+                time.sleep(min(left, 0.05))  # the robot's clock may run slower or faster than ours (a twin)
+        except CrawlerError as e:
+            self._log("note", text=f"the yaw sum's settling not awaited: {e}")
+            return
+        self._log("note", text=f"the robot's clock did not reach the yaw sum's end within {self.timeout} s")
 
     @classmethod
     def connect(cls, url: str, password: str | None = None, timeout: float = 5.0, **kw):
