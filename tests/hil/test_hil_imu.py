@@ -89,6 +89,27 @@ def test_imu_yaw_sums_the_z_rate_while_the_gait_runs(clean):
         crawler.close()
 
 
+def test_a_move_returns_once_the_yaw_sum_has_settled_so_a_scan_cannot_freeze_it(clean):
+    """Crawler.move waits IMU_YAW_SETTLE_MS of the robot's clock past the MOVE's reply (Crawler.settle_yaw): the
+    firmware's ping loop does not run the sum's sampler, and a scan sent during the settling left the sum with
+    its last sampled rate held to the settling's end. With the z rate held at 10 °/s through the gait and its
+    settling and set to 0 (and a scan run) the moment the MOVE returns, the sum is the whole gait and settling's
+    10 °/s: it had ended."""
+    twin = clean
+    crawler = Crawler.connect(twin.url, password=twin.password, timeout=10)
+    try:
+        assert crawler.settle_yaw
+        twin.world.hold_imu(0, 0, 16384, 0, 0, 1310, 0)
+        result = crawler.walk("forward")
+        twin.world.hold_imu(0, 0, 16384, 0, 0, 0, 0)  # the body at rest at once: the sum must not see it
+        crawler.scan(readings=2)
+        expected = div_round(1310 * 100, 131) * (result.duration + SETTLE_S)  # 0.01 deg
+        got = crawler.imu().raw["yaw_cdeg"]
+        assert abs(got - expected) <= 0.01 * abs(expected) + 2, (got, expected)
+    finally:
+        crawler.close()
+
+
 def test_imu_yaw_after_a_turn_in_the_twin_is_the_turn(clean):
     """With the world's own gyro (each poll's rotation handed to the rig as a z-rate segment, played a poll late
     in simulated time), the firmware's sum over the gait and its settling is the MOVE's true turn: to the 10 ms
