@@ -132,7 +132,7 @@ def test_imu_yaw_after_a_turn_in_the_twin_is_the_turn(clean):
                 twin.world.gyro_noise = gyro_noise
                 before = twin.world.true_pose[2]
                 result = crawler.walk(name)
-                true_turn = float(kinematics.wrap(twin.world.wait_idle()[2] - before))
+                true_turn = float(kinematics.wrap(twin.world.wait_rest()[2] - before))
                 settled(twin)
                 turn = zero.correct(crawler.imu().turn, result.duration)
                 errors.append((name, gyro_noise, math.degrees(turn - true_turn)))

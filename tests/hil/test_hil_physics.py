@@ -50,7 +50,7 @@ def test_the_physical_twin_walks_with_the_surfaces_bias(fresh_twin):
     try:
         before = np.array(twin.world.true_pose)
         crawler.forward()
-        after = np.array(twin.world.wait_idle())
+        after = np.array(twin.world.wait_rest())
     finally:
         crawler.close()
     step = after - before
@@ -99,13 +99,15 @@ def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_tw
     crawler = Crawler.connect(twin.url, password="arduino", timeout=30)
     rows = []
     try:
+        settled(twin)  # the start-up's servo moves (to their centres) are over before the first rest reads
+        twin.world.wait_rest()
         zero = GyroZero()
         for name in ("turn_left", "forward", "turn_right"):
             for _ in range(GYRO_REST_READS):
                 zero.rest(crawler.imu())
             before = twin.world.true_pose[2]
             result = crawler.walk(name)
-            true_turn = float(kinematics.wrap(twin.world.wait_idle()[2] - before))
+            true_turn = float(kinematics.wrap(twin.world.wait_rest()[2] - before))
             settled(twin)
             summed = crawler.imu().turn
             span = result.duration + limits.IMU_YAW_SETTLE_MS / 1000
@@ -132,7 +134,7 @@ def test_the_physical_twin_walks_as_simcrawler_for_the_same_seed(fresh_twin):
             crawler.walk(name)
             crawler.status()  # a command: the world has seen the servos rest
             simulated.walk(name)
-            got, want = np.array(twin.world.wait_idle()), simulated.true_pose
+            got, want = np.array(twin.world.wait_rest()), simulated.true_pose
             assert np.hypot(*(got - want)[:2]) < 1e-3 and abs(got[2] - want[2]) < np.radians(0.05), (name, got, want)
         assert twin.world.motions == 3  # one motion a MOVE: a gait never rests the servos halfway
     finally:
@@ -169,7 +171,7 @@ def test_the_sdk_follows_a_drifting_gyro_offset_through_the_firmware(fresh_twin)
             before = twin.world.true_pose[2]
             started = twin.rig.time_us() * 1e-6
             result = crawler.walk(name)
-            true_turn = float(kinematics.wrap(twin.world.wait_idle()[2] - before))
+            true_turn = float(kinematics.wrap(twin.world.wait_rest()[2] - before))
             crawler.scan(readings=10)
             settled(twin)
             rested_before, rested = rested, rest()
