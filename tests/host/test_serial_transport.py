@@ -17,7 +17,9 @@ def test_drive_over_a_pty(pty_firmware):
         assert c.call("status")["fw"] == "sim"
         with pytest.raises(errors.ArgumentError):
             c.call("US,7,1")  # refused before sending
-    assert fw.lines == ["US,2,5", "MOVE,-60,0,0,0,100,1", "STATUS"]
+    # after the MOVE, Crawler.move reads the robot's clock (STATUS) until the yaw sum has settled (settle_yaw)
+    assert fw.lines[:2] == ["US,2,5", "MOVE,-60,0,0,0,100,1"] and len(fw.lines) >= 5
+    assert set(fw.lines[2:]) == {"STATUS"}
 
 
 def test_silence_times_out_and_reads_are_retried(pty_firmware):
