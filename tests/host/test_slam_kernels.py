@@ -232,13 +232,19 @@ def test_prefetch_changes_nothing_even_past_the_end():
     assert touch(a) == np.arange(100, dtype=np.int8).sum() and np.array_equal(a, np.arange(100, dtype=np.int8))
 
 
+def _propagation_case(seed, n):
+    """n random poses, their standard-normal draws and a step's Cholesky factor (the propagate tests' set-up)."""
+    rng = np.random.default_rng(seed)
+    poses = np.column_stack([rng.normal(size=n), rng.normal(size=n), rng.uniform(-math.pi, math.pi, n)])
+    eps = rng.standard_normal((n, 3))
+    chol = np.linalg.cholesky(np.diag([1e-4, 4e-5, 1e-3]) + 1e-6)
+    return rng, poses, eps, chol
+
+
 def test_propagate_matches_reference_and_models_compose():
     from isas_crawler.kinematics import compose
-    rng = np.random.default_rng(5)
-    poses = np.column_stack([rng.normal(size=50), rng.normal(size=50), rng.uniform(-math.pi, math.pi, 50)])
-    eps = rng.standard_normal((50, 3))
+    _, poses, eps, chol = _propagation_case(5, 50)
     mean = np.array([0.03, -0.01, 0.2])
-    chol = np.linalg.cholesky(np.diag([1e-4, 4e-5, 1e-3]) + 1e-6)
     a, b = poses.copy(), poses.copy()
     K.propagate(a, eps, mean, chol)
     R.propagate(b, eps, mean, chol)
@@ -248,11 +254,8 @@ def test_propagate_matches_reference_and_models_compose():
 
 def test_propagate_each_moves_each_particle_by_its_own_mean():
     from isas_crawler.kinematics import compose
-    rng = np.random.default_rng(6)
-    poses = np.column_stack([rng.normal(size=40), rng.normal(size=40), rng.uniform(-math.pi, math.pi, 40)])
-    eps = rng.standard_normal((40, 3))
+    rng, poses, eps, chol = _propagation_case(6, 40)
     means = np.array([0.02, 0.01, -0.3]) + rng.normal(scale=0.02, size=(40, 3))
-    chol = np.linalg.cholesky(np.diag([1e-4, 4e-5, 1e-3]) + 1e-6)
     a, b = poses.copy(), poses.copy()
     K.propagate_each(a, eps, means, chol)
     R.propagate_each(b, eps, means, chol)

@@ -75,6 +75,14 @@ class GyroZero:
         return max(duration_s, 0.0) + IMU_YAW_SETTLE_MS / 1000.0
 
 
+def _check_non_negative(obj, names) -> None:
+    """Raise ValueError unless each named field of `obj` is a finite number >= 0 (a sigma, a walk's pace)."""
+    for name in names:
+        v = getattr(obj, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+
+
 @dataclass(frozen=True)
 class GyroResidual:
     """What GyroZero leaves of the gyro's error, as the filter models it: systematic, not independent per movement.
@@ -99,10 +107,7 @@ class GyroResidual:
     white_sigma: float = math.radians(0.1)
 
     def __post_init__(self):
-        for name in ("scale_sigma", "rate_sigma", "rate_walk", "white_sigma"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        _check_non_negative(self, ("scale_sigma", "rate_sigma", "rate_walk", "white_sigma"))
         if self.scale_sigma >= 0.2:
             raise ValueError(f"scale_sigma must be < 0.2 (a scale error of 20 % is no gyro), got {self.scale_sigma!r}")
 
@@ -124,10 +129,7 @@ class GaitResidual:
     side_walk: float = 0.005
 
     def __post_init__(self):
-        for name in ("scale_sigma", "side_sigma", "scale_walk", "side_walk"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        _check_non_negative(self, ("scale_sigma", "side_sigma", "scale_walk", "side_walk"))
         if self.scale_sigma >= 0.3:
             raise ValueError(f"scale_sigma must be < 0.3 (a stride off by 30 % is no calibration), got "
                              f"{self.scale_sigma!r}")
