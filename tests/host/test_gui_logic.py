@@ -284,6 +284,32 @@ def test_replay_in_the_window_runs_the_recorded_motions(tmp_path):
     g.close()
 
 
+def test_the_gyro_defaults_as_in_crawler_sim_and_for_a_replay_as_its_run_did(tmp_path):
+    """No --gyro/--no-gyro: a live target predicts with the IMU (headless.DEFAULT_GYRO, as crawler sim and demo
+    do), a replayed log as its run did; the GUI's own log says which, so `crawler replay` of it does the same; a
+    gyro asked of a log without IMU replies is refused before the window opens."""
+    from isas_crawler.runs.headless import DEFAULT_GYRO, ReplayError, log_settings, simulate
+    from isas_crawler.sim import load_route
+    assert new_logic(tmp_path).gyro is DEFAULT_GYRO is True
+    assert new_logic(tmp_path, gyro=False).gyro is False
+    scene = load_scene(default_scene_path())
+    route = load_route(default_scene_path().with_name("table.route.json"))[:2]
+    for gyro in (True, False):
+        simulate(scene, route, 50, 0, out=tmp_path / f"sim{gyro}", gyro=gyro)
+        log = tmp_path / f"sim{gyro}" / "run.jsonl"
+        g = GuiLogic(Figure(figsize=(12.5, 7.5)), particles=50, out=tmp_path / f"gui{gyro}", replay=log)
+        assert g.gyro is gyro
+        g.on_button("Init Finish")
+        g.wait_idle(60)
+        assert g.controller.gyro is gyro and g.snapshot.step == 2
+        g.on_key("escape")
+        g.wait_idle(30)
+        assert log_settings(read_runlog(tmp_path / f"gui{gyro}" / "run.jsonl"))["gyro"] is gyro
+    with pytest.raises(ReplayError, match="no IMU replies"):
+        GuiLogic(Figure(figsize=(12.5, 7.5)), particles=50, out=tmp_path / "x", replay=tmp_path / "simFalse" /
+                 "run.jsonl", gyro=True)
+
+
 def test_a_re_saved_scene_keeps_its_wall_materials_and_temperature(tmp_path):
     from isas_crawler.sim import SCENES_DIR
     slanted = load_scene(SCENES_DIR / "slanted.json")

@@ -215,7 +215,9 @@ def test_gui_refuses_clearly_without_a_display_or_with_bad_options(tmp_path, mon
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["sim", "--steps", "2", "--particles", "20", "--no-gyro", "--out", "nogyro"]) == 0
     for args, message in (([], "no display"), (["--target", "bogus"], "--target must be"),
+                          (["--replay", "nogyro/run.jsonl", "--gyro"], "no IMU replies"),
                           (["--script", "jump"], "unknown"), (["--replay", "none.jsonl"], "no run log"),
                           (["--target", "twin", "--firmware", "none.elf"], "make build")):
         assert main(["gui", *args]) == 2, args

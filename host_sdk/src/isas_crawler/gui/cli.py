@@ -1,6 +1,7 @@
 """`crawler gui` (docs/gui.md); `register(subparsers)` adds it."""
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from pathlib import Path
@@ -30,9 +31,10 @@ def register(subparsers):
                                                    "(Init Finish starts it)")
     p.add_argument("--script", metavar="TOKENS",
                    help="drive the window by tokens (see docs/gui.md), e.g. 'init up up left space esc'")
-    p.add_argument("--gyro", action="store_true",
-                   help="FastSLAM also predicts with the IMU's turn after each MOVE (sim, twin, a robot, or a "
-                        "--replay log recorded with it)")
+    p.add_argument("--gyro", action=argparse.BooleanOptionalAction, default=None,
+                   help="FastSLAM also predicts with the IMU's turn after each MOVE (default on, as in crawler sim "
+                        "and demo: the robot has the IMU; a --replay log: as its run did; --no-gyro: the sonar and "
+                        "the gait alone)")
     p.set_defaults(func=main_gui)
 
 
@@ -44,9 +46,9 @@ def main_gui(args) -> int:
     target = args.target
     if target not in ("sim", "twin") and "://" not in target:
         return fail("gui", f"--target must be sim, twin or a URL (http://HOST[:PORT], serial://DEV), got {target!r}")
-    from ..runlog import RunLogError
+    from ..runlog import RunLogError, read_runlog
     from ..control.targets import open_replay
-    from ..runs.headless import ReplayError
+    from ..runs.headless import ReplayError, replay_gyro
     try:
         scene = None if args.scene == "none" else load_scene(args.scene or default_scene_path())
         if args.script:
@@ -54,7 +56,8 @@ def main_gui(args) -> int:
         if args.replay:
             if not Path(args.replay).is_file():
                 return fail("gui", f"no run log at {args.replay}")
-            open_replay(args.replay)
+            replay_target, _scene, _start = open_replay(args.replay)
+            replay_gyro(args.replay, replay_target.crawler, read_runlog(args.replay), args.gyro)
     except (SceneError, ScriptError, RunLogError, ReplayError) as e:
         return fail("gui", e)
     if target == "twin":

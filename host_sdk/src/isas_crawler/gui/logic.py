@@ -23,7 +23,7 @@ import numpy as np
 
 from ..acoustics import DEFAULT_MATERIAL
 from ..calibration import default_calibration
-from ..runlog import RunLog
+from ..runlog import RunLog, read_runlog
 from ..sim import Scene, SceneError, load_scene, save_scene
 from ..control import Controller, Snapshot, targets
 from ..plots import ErrorView, MapView, WALL_COLOUR
@@ -50,11 +50,13 @@ class GuiLogic:
 
     def __init__(self, figure, target="sim", scene=None, particles=300, seed=0, out="out/gui",
                  map_file="scene.json", password=None, firmware=None, rig=None, speed=1.0, calibration=None,
-                 widgets=True, replay=None, gyro=False):
+                 widgets=True, replay=None, gyro=None):
         self.fig = figure
         self.target_name = target
         self.replay_log = replay  # a run log: Init Finish replays it instead of driving a target
-        self.gyro = bool(gyro)  # the controller predicts with the IMU's turn after each MOVE
+        # the controller predicts with the IMU's turn after each MOVE; None: as crawler sim does (headless.DEFAULT_GYRO),
+        # and for a replay as the log's run did
+        self.gyro = headless.DEFAULT_GYRO if gyro is None else bool(gyro)
         self.particles = int(particles)
         self.seed = int(seed)
         self.out = Path(out)
@@ -92,7 +94,8 @@ class GuiLogic:
         self._dirty = True
         if replay is not None:
             self.target_name = "replay"
-            _t, log_scene, start = targets.open_replay(replay, self.calibration)  # checks the log now
+            t, log_scene, start = targets.open_replay(replay, self.calibration)  # checks the log now
+            self.gyro = headless.replay_gyro(replay, t.crawler, read_runlog(replay), gyro)
             scene = log_scene or scene
         if scene is not None:
             self._set_scene(scene)
@@ -290,7 +293,7 @@ class GuiLogic:
         self.out.mkdir(parents=True, exist_ok=True)
         self._runlog = RunLog(self.out / headless.RUN_LOG)
         self._runlog.write("start", target=self.target_name, scene=scene.to_dict(), seed=self.seed,
-                           particles=self.particles, source="gui")
+                           particles=self.particles, gyro=self.gyro, source="gui")
         if self.replay_log is not None:
             t, _scene, _start = targets.open_replay(self.replay_log, self.calibration)
         elif self.target_name == "sim":

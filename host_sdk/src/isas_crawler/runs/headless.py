@@ -31,9 +31,10 @@ DEFAULT_MAP_M = experiment.DEFAULT_MAP_M  # side of the map around the start whe
 RUN_LOG = "run.jsonl"
 RUN_MCAP = "run.mcap"
 MAP_YAML = "map.yaml"  # and map.pgm beside it
-# `crawler sim` and `crawler demo` predict with the IMU's turn (Controller(gyro=True)) unless --no-gyro: the robot
-# has the IMU, and in the physical world it takes the error from 11.7 / 18.3 cm to 2.3 / 8.9 cm (table, medians of
-# seeds 0-9, docs/slam.md); --no-gyro gives the report's experiment (the sonar and the gait alone)
+# `crawler sim`, `crawler demo` and `crawler gui` predict with the IMU's turn (Controller(gyro=True)) unless
+# --no-gyro: the robot has the IMU, and in the physical world it takes the final / max error on the table scene from
+# 11.7 / 18.3 cm without it to a few cm (docs/slam.md, Figures); --no-gyro gives the report's experiment (the sonar
+# and the gait alone)
 DEFAULT_GYRO = True
 SCAN_READINGS = experiment.SCAN_READINGS  # readings per sonar in a scan (the SDK's scan() default, the report's 10)
 
@@ -259,6 +260,17 @@ def open_log(log_path, calibration=None, records=None):
     return crawler, scene, tuple(float(v) for v in start)
 
 
+def replay_gyro(log_path, crawler, records, gyro=None) -> bool:
+    """Whether a replay of a run log predicts with the gyro: `gyro` if given, else as the run was made (its start
+    record), when the log holds the IMU replies for it. ReplayError if the gyro is asked of a log without them."""
+    if gyro is None:
+        gyro = bool(log_settings(records)["gyro"]) and crawler.has_imu
+    if gyro and not crawler.has_imu:
+        raise ReplayError(f"{log_path}: no IMU replies after its scans to take the gyro's turn from (a run "
+                          "recorded without --gyro)")
+    return bool(gyro)
+
+
 def replay(log_path, particles=1000, seed=0, out=None, likelihood="sonar", calibration=None, progress=None,
            gyro=None, unknown_heading_deg=None, start=None, records=None, frames=False):
     """SLAM over a recorded run log; returns (controller, metrics) and writes the outputs to `out` (run.mcap: the
@@ -269,11 +281,7 @@ def replay(log_path, particles=1000, seed=0, out=None, likelihood="sonar", calib
     cal = calibration or default_calibration()
     records = read_runlog(log_path) if records is None else records
     crawler, scene, log_start = open_log(log_path, cal, records)
-    if gyro is None:  # as the run was made (its start record), when the log holds the IMU replies for it
-        gyro = bool(log_settings(records)["gyro"]) and crawler.has_imu
-    if gyro and not crawler.has_imu:
-        raise ReplayError(f"{log_path}: no IMU replies after its scans to take the gyro's turn from (a run "
-                          "recorded without --gyro)")
+    gyro = replay_gyro(log_path, crawler, records, gyro)
     truth = crawler.true_pose if crawler.has_truth else None
     walls = scene.walls if scene else []
     uh = math.radians(unknown_heading_deg) if unknown_heading_deg else None
