@@ -111,6 +111,11 @@ def test_replay_and_the_cli(run, tmp_path, capsys):
     assert crawler_main(["log", "convert", str(out / "run.jsonl"), str(tmp_path / "c.mcap"), "--particles", "10"]) \
         == 0
     assert "differs from the logged one" in capsys.readouterr().err  # another filter than the run's: said so
+    gyro_run = tmp_path / "gyro_run"  # a run with the gyro converts with it by default, without it on --no-gyro
+    simulate(load_scene(default_scene_path()), 3, particles=10, seed=3, out=gyro_run, gyro=True)
+    for flags, with_gyro in (([], True), (["--no-gyro"], False)):
+        assert crawler_main(["log", "convert", str(gyro_run / "run.jsonl"), str(tmp_path / "g.mcap"), *flags]) == 0
+        assert (", gyro" in capsys.readouterr().out) is with_gyro
     assert crawler_main(["log", "show", str(out / "run.mcap"), "--out", str(tmp_path / "show.png"), "--step", "4"]) \
         == 0
     assert (tmp_path / "show.png").stat().st_size > 10_000

@@ -1,6 +1,7 @@
 """`crawler map convert | info` and `crawler log convert | info | show`: ROS maps, scenes and MCAP run logs."""
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -46,8 +47,9 @@ def register(subparsers):
     c.add_argument("--particles", type=int, metavar="N", help="particles (default: the log's, else 1000)")
     c.add_argument("--seed", type=int, metavar="S", help="filter seed (default: the log's, else 0)")
     c.add_argument("--likelihood", choices=("sonar", "heuristic"), help="default: the log's, else sonar")
-    c.add_argument("--gyro", action="store_true", default=None,
-                   help="predict with the IMU turns the log holds (default: as the log was recorded)")
+    c.add_argument("--gyro", action=argparse.BooleanOptionalAction, default=None,
+                   help="predict with the IMU turns the log holds (default: as the log was recorded; --no-gyro: "
+                        "without them)")
     c.set_defaults(func=main_log_convert)
     i = sub.add_parser("info", help="topics, schemas, message counts and time span of an MCAP file")
     i.add_argument("mcap", metavar="RUN.mcap")
