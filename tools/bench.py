@@ -50,14 +50,22 @@ def laser_cost():
     climb's cache against none (one run, the same poses)."""
     from isas_crawler.datasets import bench
     r = bench.cost()
+    mb = 1e6
     rows = [("laser per particle per scan", f"{r['ms_per_particle_scan']:.2f} ms",
-             f"{r['particles']} particles, Intel's first {r['scans']} scans, {r['bytes_per_particle']} B/particle"),
+             f"{r['particles']} particles, Intel's first {r['scans']} scans; end points in plain grids "
+             f"{r['ms_per_particle_scan_dense']:.2f} ms ({r['ms_per_particle_scan_dense'] / r['ms_per_particle_scan']:.2f}x), "
+             f"same run: {r['same_run_dense']}"),
+            ("laser memory per particle", f"{r['bytes_per_particle'] / mb:.2f} MB",
+             f"end points in tiles: {r['end_point_bytes'] / mb:.2f} MB ({r['end_point_tiles']} tiles shared by all); "
+             f"in plain grids {r['bytes_per_particle_dense'] / mb:.2f} MB "
+             f"({r['bytes_per_particle_dense'] / r['bytes_per_particle']:.1f}x); grid {r['grid'][0]} x {r['grid'][1]}"),
             ("laser match (GMapping's climb)", f"{r['match_ms']:.2f} ms",
              f"{r['cache_speedup']:.1f}x faster than without its cache ({r['match_no_cache_ms']:.2f} ms), "
-             f"same poses: {r['cache_same_poses']}"),
+             f"same poses: {r['cache_same_poses']}; on plain grids {r['match_dense_ms']:.2f} ms"),
             ("laser map update", f"{r['map_update_ms']:.2f} ms", "per particle per scan"),
-            ("laser mean end points", f"{r['hit_update_ms']:.3f} ms", "per particle per scan"),
-            ("laser resampling copy", f"{r['resample_copy_ms']:.2f} ms", "per particle copied (map + end points)")]
+            ("laser mean end points", f"{r['hit_update_ms']:.3f} ms", "per particle per scan (tiles)"),
+            ("laser resampling copy", f"{r['resample_copy_ms']:.2f} ms",
+             f"per particle copied (map + end points' table); plain grids {r['resample_copy_dense_ms']:.2f} ms")]
     return rows, r
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from isas_crawler.slam import FastSLAM, GridSpec, Sensor, SensorModel
+from isas_crawler.slam import end_points as E
 from isas_crawler.slam import proposal as P
 from isas_crawler.slam import reference as R
 from isas_crawler.slam.beams import beam_array
@@ -167,7 +168,7 @@ def test_a_growing_grid_follows_the_scans_and_keeps_every_cell_in_place():
         assert cells * g.res < extent + 2 * GROW_MARGIN + 2 * TILE * g.res + 1.0
     assert (s.best_map() == 1).sum() > 0.8 * np.isfinite(z).sum()  # walls up to 7 m away mapped, none clipped
     before = [s.log_odds(k) for k in range(3)]
-    hits_before = s.hits.copy()  # a laser: GMapping's loop, whose mean end points grow with the maps
+    hits_before = s.mean_end_points()  # a laser: GMapping's loop, whose mean end points grow with the maps
     assert hits_before[..., 2].sum() == np.isfinite(z).sum() * 3
     s.poses[:] = [[12.0, 9.0, 0.0]] * 3  # far away: the next scan's reach leaves the grid on two sides
     s._fit_grid(b, z)
@@ -178,8 +179,9 @@ def test_a_growing_grid_follows_the_scans_and_keeps_every_cell_in_place():
         grown = s.log_odds(k)
         assert np.array_equal(grown[:g.height, :g.width], before[k])
         assert not grown[g.height:].any() and not grown[:, g.width:].any()
-    assert s.hits.shape == (3,) + g1.shape + (3,) and np.array_equal(s.hits[:, :g.height, :g.width], hits_before)
-    assert s.hits.sum() == hits_before.sum()
+    hits = s.mean_end_points()
+    assert hits.shape == (3,) + g1.shape + (3,) and np.array_equal(hits[:, :g.height, :g.width], hits_before)
+    assert hits.sum() == hits_before.sum()
 
 
 def _noisy_maps(rng, n_maps=3):
@@ -209,7 +211,7 @@ def test_gmapping_counts_a_carved_cell_that_holds_end_points_with_hit_q():
     ends = P.scan_ends(beams, scan_of(truth, beams, np.random.default_rng(1)), RES)
     room = room_map()
     hits = np.zeros((1,) + GRID.shape + (3,), dtype=np.int16)
-    P.hit_update(hits, GRID.geometry, truth[None], ends)
+    E.hit_update(hits, GRID.geometry, truth[None], ends)
     g = GRID.geometry
     for q_wall, hit_q, found in ((-20, 0, False), (-20, 40, True), (-60, 40, False)):
         q = np.where(room > 0, q_wall, room).astype(np.int8)
@@ -230,30 +232,36 @@ def test_gmapping_kernels_equal_their_references():
     ends = P.scan_ends(beams, scan_of(truth, beams, rng), RES)
     maps, hits = _noisy_maps(rng)
     g = GRID.geometry
+    tiles = E.EndPoints.from_dense(hits)  # the same mean end points in copy-on-write tiles: the same results, bit for bit
     for kernel, hit_q in ((0, 0), (1, 0), (2, 0), (1, 40)):  # hit_q: cells with end points count down to -40
         settings = P.Proposal(kind="gmapping", kernel=kernel, hit_q=hit_q).vector()
-        for q, h in zip(maps[:2], hits[:2]):
+        for p, (q, h) in enumerate(zip(maps[:2], hits[:2])):
             for pose in ([3.05, 2.45, 0.75], [2.9, 2.6, 0.6], [0.2, 0.1, -3.0]):
                 a = P.gm_score(to_tiles(q), h, g, *pose, ends, settings)
                 b = R.gm_score(q, h, g, *pose, ends, settings)
                 assert a[2] == b[2] and a[0] == pytest.approx(b[0], rel=1e-12, abs=1e-12)
                 assert a[1] == pytest.approx(b[1], rel=1e-12, abs=1e-12)
+                assert P.gm_score(to_tiles(q), tiles.of(p), g, *pose, ends, settings) == a
             a = P.gm_optimize(to_tiles(q), h, g, 3.08, 2.43, 0.75, ends, settings)
             b = R.gm_optimize(q, h, g, 3.08, 2.43, 0.75, ends, settings)
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+            assert P.gm_optimize(to_tiles(q), tiles.of(p), g, 3.08, 2.43, 0.75, ends, settings) == a
     start = np.array([[3.1, 2.45, 0.72], [2.95, 2.55, 0.68], [3.0, 2.4, 0.75], [3.0, 2.5, 0.7]])
     for hit_q in (0, 40):
         settings = P.Proposal(kind="gmapping", hit_q=hit_q).vector()
-        out = [(start.copy(), np.zeros(4), np.zeros(4, dtype=np.int64)) for _ in range(2)]
+        out = [(start.copy(), np.zeros(4), np.zeros(4, dtype=np.int64)) for _ in range(3)]
         P.gm_match(to_tiles(maps), hits, g, out[0][0], ends, settings, *out[0][1:])
         R.gm_match(maps, hits, g, out[1][0], ends, settings, *out[1][1:])
-        for a, b in zip(*out):
+        P.gm_match(to_tiles(maps), tiles.arrays, g, out[2][0], ends, settings, *out[2][1:])
+        for a, b, c in zip(*out):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+            assert np.array_equal(a, c)
         assert list(out[0][2]) == [1, 1, 1, 0] and np.array_equal(out[0][0][3], start[3])  # failed: the sample kept
     h_k, h_r = hits.copy(), hits.copy()
-    P.hit_update(h_k, g, out[0][0], ends)
+    E.hit_update(h_k, g, out[0][0], ends)
     R.hit_update(h_r, g, out[0][0], ends)
-    assert np.array_equal(h_k, h_r) and not np.array_equal(h_k, hits)
+    tiles.update(g, out[0][0], ends)
+    assert np.array_equal(h_k, h_r) and not np.array_equal(h_k, hits) and np.array_equal(tiles.dense(), h_k)
 
 
 def test_the_cached_score_is_the_score_bit_for_bit():
@@ -282,7 +290,7 @@ def test_mean_end_points_converge_to_the_hits_within_their_cells():
     rng = np.random.default_rng(3)
     pts = np.array([1.013, 2.031]) + rng.normal(0, 0.004, (400, 2))  # one cell, around a point off its centre
     for x, y in pts:
-        P.hit_update(hits, g, np.zeros((1, 3)), np.array([[x, y, x, y]]))
+        E.hit_update(hits, g, np.zeros((1, 3)), np.array([[x, y, x, y]]))
     i, j = GRID.world_to_cell(1.013, 2.031)
     unit = RES / P.HIT_SCALE
     mean = np.array(GRID.cell_to_world(i, j)) + hits[0, i, j, :2] * unit
@@ -299,7 +307,7 @@ def test_gmapping_matches_a_room_scan_within_a_cell_from_a_guess_10_cm_and_5_deg
     hits = np.zeros((1,) + GRID.shape + (3,), dtype=np.int16)  # the mean end points, as scans from elsewhere left them
     rng = np.random.default_rng(2)
     for pose in ([2.0, 2.0, 0.0], [5.0, 4.0, 1.0], [7.0, 1.0, 2.5], [3.5, 5.0, -1.5]):
-        P.hit_update(hits, GRID.geometry, np.array([pose]), P.scan_ends(beams, scan_of(pose, beams, rng), RES))
+        E.hit_update(hits, GRID.geometry, np.array([pose]), P.scan_ends(beams, scan_of(pose, beams, rng), RES))
     hits = hits[0]
     # a sharper score than GMapping's 0.05 m^2 (the default): at 0.05 the climb stops on a ridge 5.6 cm off from the
     # third guess at the third pose, where the truth scores 174.6 against its 171.0 (docs/slam.md)

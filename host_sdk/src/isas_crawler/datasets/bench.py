@@ -10,6 +10,7 @@ were chosen.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import statistics
 import sys
@@ -59,10 +60,12 @@ def one_run(args):
 
 
 def cost(particles=30, first=100, seed=0, repeat=3):
-    """CPU per particle per scan (ms, process time: run with NUMBA_NUM_THREADS=1): the filter over the first
-    `first` used scans of the Intel log, then the next scan's parts on the filter as it stands, each the best of
-    `repeat`: GMapping's match with the climb's cache and without it (the same results), the map update, the mean
-    end points' update, and a resampling copy (map and mean end points, per particle copied)."""
+    """CPU per particle per scan (ms, process time: run with NUMBA_NUM_THREADS=1) and memory per particle: the
+    filter over the first `first` used scans of the Intel log with the mean end points in copy-on-write tiles (the
+    default) and in plain grids ("dense", the layout before them), one after the other; then the next scan's parts
+    on the tiled filter as it stands, each the best of `repeat`: GMapping's match with the climb's cache and
+    without it (the same results), the same match on the plain grids, the map update, the mean end points' update,
+    and a resampling copy (map and mean end points, per particle copied)."""
     import numpy as np
     from ..slam import kernels, proposal
     from ..slam.beams import beam_array, range_array
@@ -73,10 +76,17 @@ def cost(particles=30, first=100, seed=0, repeat=3):
     scans = with_odometry(read_carmen(log))
     cfg = LaserFilter()
     used = select_scans(scans, cfg.min_travel, cfg.min_turn)
-    run_log(str(log), particles=2, seed=seed, scans=scans, first=3, cfg=cfg)  # compiled (or loaded) first
-    t = time.process_time()
-    slam = run_log(str(log), particles=particles, seed=seed, scans=scans, first=first, cfg=cfg).slam
-    whole = (time.process_time() - t) * 1e3 / (particles * first)
+    runs = {}
+    for layout in ("dense", "tiles"):
+        run_log(str(log), particles=2, seed=seed, scans=scans, first=3, cfg=cfg, end_points=layout)  # compiled first
+        t = time.process_time()
+        r = run_log(str(log), particles=particles, seed=seed, scans=scans, first=first, cfg=cfg, end_points=layout)
+        runs[layout] = ((time.process_time() - t) * 1e3 / (particles * first), r)
+    whole, slam = runs["tiles"][0], runs["tiles"][1].slam
+    dense = runs["dense"][1].slam
+    same_run = bool(np.array_equal(runs["dense"][1].trajectory, runs["tiles"][1].trajectory)
+                    and np.array_equal(dense.log_weights, slam.log_weights)
+                    and np.array_equal(dense.hits, slam.hits.dense()))
     beams = beam_array(beams_of(used[first], cfg))
     z = range_array(used[first].ranges, len(beams))
     ends = proposal.scan_ends(beams, z, slam.grid.res)
@@ -93,23 +103,43 @@ def cost(particles=30, first=100, seed=0, repeat=3):
             times.append(time.process_time() - t)
         return min(times) * 1e3
 
-    def match(ways):
+    def match(ways, hits):
         poses = start.copy()
-        proposal.gm_match(slam.maps, slam.hits, g, poses, ends, settings, np.zeros(n), np.zeros(n, np.int64), ways)
+        proposal.gm_match(slam.maps, hits, g, poses, ends, settings, np.zeros(n), np.zeros(n, np.int64), ways)
         return poses
 
-    same = np.array_equal(match(proposal.CACHE_WAYS), match(0))
-    cached, uncached = best(lambda: match(proposal.CACHE_WAYS)), best(lambda: match(0))
+    tiles = slam.hits.arrays
+    same = np.array_equal(match(proposal.CACHE_WAYS, tiles), match(0, tiles))
+    same_dense = np.array_equal(match(proposal.CACHE_WAYS, tiles), match(proposal.CACHE_WAYS, dense.hits))
+    cached, uncached = best(lambda: match(proposal.CACHE_WAYS, tiles)), best(lambda: match(0, tiles))
+    on_dense = best(lambda: match(proposal.CACHE_WAYS, dense.hits))
     model = slam.model.arrays(MODE_MAP_ONLY)  # as the filter updates the maps after a match
     mapped = best(lambda: kernels.scan_update(slam.maps, g, start, beams, z, model, np.zeros(n)))
-    hits = best(lambda: proposal.hit_update(slam.hits, g, start, ends))
+
+    def on_copy(fn):  # fn(a copy of the mean end points), best of `repeat` (ms): each run starts from the same tiles
+        times = []
+        for _ in range(repeat):
+            h = copy.deepcopy(slam.hits)
+            t = time.process_time()
+            fn(h)
+            times.append(time.process_time() - t)
+        return min(times) * 1e3
+
+    hits = on_copy(lambda h: h.update(g, start, ends))
     src, dst = np.arange(n // 2), np.arange(n // 2, 2 * (n // 2))
-    copied = best(lambda: (kernels.copy_maps(slam.maps, src, dst),
-                           kernels.copy_maps(slam.hits.reshape(n, -1).view(np.int8), src, dst)))
-    return {"particles": n, "scans": first, "ms_per_particle_scan": whole, "match_ms": cached / n,
-            "match_no_cache_ms": uncached / n, "cache_speedup": uncached / cached, "cache_same_poses": bool(same),
+    # a resampling copy: the map, and the mean end points' table (the copy then shares its source's tiles)
+    copied = on_copy(lambda h: (kernels.copy_maps(slam.maps, src, dst), h.share(src, dst)))
+    copied_dense = best(lambda: (kernels.copy_maps(dense.maps, src, dst),
+                                 kernels.copy_maps(dense.hits.reshape(n, -1).view(np.int8), src, dst)))
+    return {"particles": n, "scans": first, "ms_per_particle_scan": whole,
+            "ms_per_particle_scan_dense": runs["dense"][0], "same_run_dense": same_run,
+            "match_ms": cached / n, "match_no_cache_ms": uncached / n, "cache_speedup": uncached / cached,
+            "cache_same_poses": bool(same), "match_dense_ms": on_dense / n, "dense_same_poses": bool(same_dense),
             "map_update_ms": mapped / n, "hit_update_ms": hits / n, "resample_copy_ms": copied / max(len(src), 1),
-            "bytes_per_particle": slam.bytes_per_particle, "grid": list(slam.grid.shape)}
+            "resample_copy_dense_ms": copied_dense / max(len(src), 1),
+            "bytes_per_particle": slam.bytes_per_particle, "bytes_per_particle_dense": dense.bytes_per_particle,
+            "map_bytes": slam.grid.bytes_per_map, "end_point_bytes": -(-slam.hits.nbytes // n),
+            "end_point_tiles": slam.hits.tiles_used, "grid": list(slam.grid.shape)}
 
 
 def run(particles=(30,), seeds=5, first_half=False, jobs=1, progress=None):

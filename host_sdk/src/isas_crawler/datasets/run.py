@@ -105,9 +105,11 @@ def odometry_step(a, b, cfg: LaserFilter):
 
 
 def run_log(log_path, particles: int = 30, seed: int = 0, relations=None, cfg: LaserFilter | None = None,
-            out_dir=None, progress=None, scans=None, first: int | None = None) -> DatasetResult:
+            out_dir=None, progress=None, scans=None, first: int | None = None,
+            end_points: str = "tiles") -> DatasetResult:
     """The filter over the front laser of a CARMEN log. relations: a path or a list of relations.Relation.
     progress: a tqdm bar (isas_crawler.progress.progress_bar), advanced by one after every used scan.
+    end_points: FastSLAM's (the mean end points' layout; "dense" for benchmarks).
     scans: the log's scans already read (a run of many seeds reads once); first: use only the first this many of
     the selected scans (parameters are chosen on the first half of a log)."""
     from ..slam import FastSLAM, GridSpec, Sensor, SensorModel
@@ -130,7 +132,7 @@ def run_log(log_path, particles: int = 30, seed: int = 0, relations=None, cfg: L
     start = used[0].odom
     grid = GridSpec.around(start[0], start[1], size=8.0, res=cfg.resolution, grow=True)
     slam = FastSLAM(particles, sensor=Sensor(beams, model=model), grid=grid, start=start, seed=seed,
-                    proposal=cfg.proposal or Proposal())
+                    proposal=cfg.proposal or Proposal(), end_points=end_points)
     geometry = _geometry(used[0])
     packed = beam_array(beams)
     slam.update(used[0].ranges, packed)

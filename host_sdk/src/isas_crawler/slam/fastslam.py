@@ -10,6 +10,8 @@ import numpy as np
 from ..kinematics import CONTACT_STEP, wrap
 from ..motion_model import GYRO_TURN_SIGMA, GaitResidual, GyroResidual
 from . import kernels, proposal as proposal_kernels, reference
+from . import end_points as end_point_kernels
+from .end_points import EndPoints
 from .beams import B_ANGLE, B_K, B_MAX, B_SIGMA0, B_TAN_HALF, B_X, B_Y, BEAM_COLS, beam_array, range_array
 from .grid import TILE, GridSpec, from_tiles, ml_map, zeros_aligned, zeros_maps
 from .proposal import Motion, Proposal, scan_ends
@@ -143,6 +145,10 @@ class FastSLAM:
     ess_floor: adaptive tempering (one scan may not collapse the set): when a scan's likelihoods would take the
     normalised ESS below ess_floor, they are raised to the power beta < 1 that leaves it at ess_floor
     (self.beta: the last scan's); None: every scan at full weight.
+    end_points: how GMapping's loop stores each map's mean end points: "tiles" (end_points.EndPoints: 8 x 8 tiles
+    allocated on a cell's first end point and shared copy-on-write between a particle and its resampled copies) or
+    "dense" (a plain (H, W, 3) int16 grid per particle, 6 bytes a cell; the same results, for tests and
+    benchmarks; the reference backend always keeps plain grids).
     """
 
     def __init__(self, n_particles: int, calibration=None, *, sensor: Sensor | None = None,
@@ -150,7 +156,7 @@ class FastSLAM:
                  unknown_heading: float | None = None, contact: Contact | None = None,
                  proposal: Proposal | None = None, backend: str = "numba", best_by: str = "lineage",
                  gyro: GyroResidual | None = None, gait: GaitResidual | None = None,
-                 ess_floor: float | None = None):
+                 ess_floor: float | None = None, end_points: str = "tiles"):
         if int(n_particles) < 1:
             raise ValueError(f"n_particles must be >= 1, got {n_particles}")
         sensor = sensor or Sensor()
@@ -159,6 +165,9 @@ class FastSLAM:
         self.best_by = best_by
         if backend not in ("numba", "reference"):
             raise ValueError(f"backend must be 'numba' or 'reference', got {backend!r}")
+        if end_points not in ("tiles", "dense"):
+            raise ValueError(f"end_points must be 'tiles' or 'dense', got {end_points!r}")
+        self.end_points = end_points if backend == "numba" else "dense"
         self.n = int(n_particles)
         self.profiles = dict(getattr(calibration, "profiles", {}) or {})
         beams, noise = sensor.beams, sensor.noise
@@ -181,7 +190,8 @@ class FastSLAM:
         self._settings = self.proposal.vector()
         self._pending = None  # (poses before, Motion) of the last predict, for the scan-matching proposal
         self.n_matched = 0  # particles whose scan match succeeded, over all updates
-        self.hits = None  # proposal "gmapping": each map's mean end points (proposal.hit_update), from the first scan
+        self.hits = None  # proposal "gmapping": each map's mean end points, from the first scan (end_points
+        # "tiles": an end_points.EndPoints, copy-on-write tiles; "dense" and the reference: (N, H, W, 3) int16 grids)
         self.n_grown = 0  # times the grid grew
         self.rng = np.random.default_rng(seed)
         self._k = kernels if backend == "numba" else reference
@@ -330,7 +340,10 @@ class FastSLAM:
         method = self.proposal.method(b.shape[0])
         ends = scan_ends(b, z, self.grid.res) if method != "odometry" else None
         if method == "gmapping" and self.hits is None:
-            self.hits = zeros_aligned((self.n,) + self.grid.shape + (3,), np.int16)
+            if self.end_points == "tiles":
+                self.hits = EndPoints(self.n, self.grid.height, self.grid.width)
+            else:
+                self.hits = zeros_aligned((self.n,) + self.grid.shape + (3,), np.int16)
         if pending is not None and method != "odometry":
             if method == "gmapping":
                 self._gm_match(ends)  # poses hill-climbed from their motion samples, the likelihoods at the matches
@@ -348,8 +361,11 @@ class FastSLAM:
         else:
             self._k.scan_update(self.maps, self.grid.geometry, self.poses, b, z, self._arrays[mode], self._loglik)
         if method == "gmapping":
-            (proposal_kernels if self.backend == "numba" else reference).hit_update(self.hits, self.grid.geometry,
-                                                                                    self.poses, ends)
+            if isinstance(self.hits, EndPoints):
+                self.hits.update(self.grid.geometry, self.poses, ends)
+            else:
+                (end_point_kernels if self.backend == "numba" else reference).hit_update(self.hits, self.grid.geometry,
+                                                                                  self.poses, ends)
         if mode != MODE_MAP_ONLY:
             ll = self._loglik
             self.beta = self._temper(ll) if self.ess_floor is not None else 1.0
@@ -395,8 +411,13 @@ class FastSLAM:
         """GMapping's loop (proposal.gm_match): every particle's motion sample (predict) is hill-climbed on its own
         map; self._loglik gets the likelihood at the match divided by ogain * N (GMapping's normalise)."""
         matched = np.zeros(self.n, dtype=np.int64)
-        k = proposal_kernels if self.backend == "numba" else reference
-        k.gm_match(self.maps, self.hits, self.grid.geometry, self.poses, ends, self._settings, self._loglik, matched)
+        if self.backend == "numba":
+            hits = self.hits.arrays if isinstance(self.hits, EndPoints) else self.hits
+            proposal_kernels.gm_match(self.maps, hits, self.grid.geometry, self.poses, ends, self._settings,
+                                      self._loglik, matched)
+        else:
+            reference.gm_match(self.maps, self.hits, self.grid.geometry, self.poses, ends, self._settings,
+                               self._loglik, matched)
         self._loglik /= self.proposal.ogain * self.n
         self.n_matched += int(matched.sum())
 
@@ -438,7 +459,9 @@ class FastSLAM:
             maps = np.zeros((self.n,) + new.shape, dtype=np.int8)
             maps[:, add[1] * TILE:add[1] * TILE + g.height, add[0] * TILE:add[0] * TILE + g.width] = self.maps
         self.maps = maps
-        if self.hits is not None:  # the mean end points: plain (N, H, W, 3) grids in either backend
+        if isinstance(self.hits, EndPoints):  # the tables move by whole tiles, the tiles stay
+            self.hits.grow(new.height, new.width, add[1], add[0])
+        elif self.hits is not None:
             hits = zeros_aligned((self.n,) + new.shape + (3,), np.int16)
             hits[:, add[1] * TILE:add[1] * TILE + g.height, add[0] * TILE:add[0] * TILE + g.width] = self.hits
             self.hits = hits
@@ -449,7 +472,9 @@ class FastSLAM:
         idx = self._k.systematic_resample(w, float(self.rng.random()))
         parent, src, dst = self._k.plan_copies(idx)
         self._k.copy_maps(self.maps, src, dst)
-        if self.hits is not None:  # in place, row by row (a fancy-indexed copy would allocate them all first)
+        if isinstance(self.hits, EndPoints):  # the copies share their sources' tiles
+            self.hits.share(src, dst)
+        elif self.hits is not None:  # in place, row by row (a fancy-indexed copy would allocate them all first)
             self._k.copy_maps(self.hits.reshape(self.n, -1).view(np.int8), src, dst)
         self.poses[dst] = self.poses[src]
         self.log_score[dst] = self.log_score[src]
@@ -528,11 +553,21 @@ class FastSLAM:
     def best_log_odds(self) -> np.ndarray:
         return self.log_odds(self._best)
 
+    def mean_end_points(self) -> np.ndarray | None:
+        """(N, H, W, 3) int16: every map's mean end points as plain grids (None before GMapping's first scan)."""
+        if isinstance(self.hits, EndPoints):
+            return self.hits.dense()
+        return None if self.hits is None else self.hits.copy()
+
     @property
     def bytes_per_particle(self) -> int:
-        """Map (and its mean end points, proposal "gmapping"), pose, weight and per-step path (pose + parent) at the
-        current length."""
-        hits = self.hits[0].nbytes if self.hits is not None else 0
+        """Map (and its mean end points, proposal "gmapping": a tile table and the share of the pool's tiles in use,
+        each tile counted once however many particles point at it), pose, weight and per-step path (pose +
+        parent) at the current length."""
+        if isinstance(self.hits, EndPoints):
+            hits = -(-self.hits.nbytes // self.n)
+        else:
+            hits = self.hits[0].nbytes if self.hits is not None else 0
         return self.grid.bytes_per_map + hits + 8 * 4 + len(self._history) * 32
 
     def world_to_cell(self, x, y):

@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from .end_points import HIT_CAP, HIT_SCALE, hit_at, particle  # noqa: F401 (HIT_CAP: the mean end points' cap)
 from .grid import TILE_MASK, TILE_SHIFT
 
 (S_WINDOW, S_SIGMA, S_W_HIT, S_W_RAND, S_TEMPER, S_Q_OCC, S_STEP_T, S_STEP_R, S_REFINE, S_MAX_ITER, S_SAMPLE_T,
@@ -40,8 +41,6 @@ from .grid import TILE_MASK, TILE_SHIFT
 
 PROPOSALS = ("auto", "odometry", "scan_match", "gmapping")
 DENSE_BEAMS = 32  # "auto": scan matching for scans of at least this many beams (a laser), odometry for fewer
-HIT_SCALE = 16384.0  # a cell's mean end point: int16 offsets from its centre in units of res / HIT_SCALE
-HIT_CAP = 255  # the mean is over a cell's hits, the last about HIT_CAP of them once it has more
 
 
 class Motion(NamedTuple):
@@ -329,9 +328,10 @@ def scan_match(maps, grid, prior, ends, motion, eps, settings, poses, loglik, ma
 # of its (2 kernel + 1)^2 neighbourhood that is occupied and whose cell one step back along the beam is not); the
 # match replaces the pose when min_matched of the beams found a cell; the weight grows by the likelihood at the
 # final pose (sum of -d^2 / lik_sigma, null_lik / lik_sigma for a beam that found none), tempered by the caller
-# (1 / (ogain N), GMapping's normalise). Each map keeps, beside its log-odds, the mean end point of every cell
-# (hits: (N, H, W, 3) int16, row-major: x and y offsets from the cell's centre in units of res / HIT_SCALE, the
-# count of hits, capped at HIT_CAP), so matching is not limited to cell centres.
+# (1 / (ogain N), GMapping's normalise). Each map keeps, beside its log-odds, the mean end point of every cell (x
+# and y offsets from the cell's centre in units of res / HIT_SCALE, the count of hits, capped at HIT_CAP), so
+# matching is not limited to cell centres. They live in copy-on-write tiles (end_points.py): `hits` below is one
+# particle's (EndPoints.of), in gm_match all particles' (EndPoints.arrays), or plain grids (end_points.py).
 
 
 @njit(cache=True, inline="always")
@@ -341,7 +341,8 @@ def _gm_occupied(cells, hits, grid, i, j, q_occ, hit_q):
     q = _cell(cells, grid, i, j)
     if q >= q_occ:
         return True
-    return hit_q > 0 and q > -hit_q and 0 <= i < grid.height and 0 <= j < grid.width and hits[i, j, 2] > 0
+    return hit_q > 0 and q > -hit_q and 0 <= i < grid.height and 0 <= j < grid.width and hit_at(hits, grid, i, j,
+                                                                                               2) > 0
 
 
 @njit(cache=True, inline="always")
@@ -355,8 +356,8 @@ def _gm_candidates(cells, hits, grid, ei, ej, fi, fj, k, q_occ, hit_q, unit, px,
             i, j = ei + di, ej + dj
             if (_gm_occupied(cells, hits, grid, i, j, q_occ, hit_q)
                     and not _gm_occupied(cells, hits, grid, i + fi, j + fj, q_occ, hit_q)):
-                px[n] = grid.x0 + (j + 0.5) * grid.res + hits[i, j, 0] * unit
-                py[n] = grid.y0 + (i + 0.5) * grid.res + hits[i, j, 1] * unit
+                px[n] = grid.x0 + (j + 0.5) * grid.res + hit_at(hits, grid, i, j, 0) * unit
+                py[n] = grid.y0 + (i + 0.5) * grid.res + hit_at(hits, grid, i, j, 1) * unit
                 n += 1
     return n
 
@@ -475,36 +476,13 @@ def gm_match(maps, hits, grid, poses, ends, settings, loglik, matched, ways=CACH
     the climb's cache (gm_cache; 0 for none, the same results slower, for benchmarks)."""
     n_min = settings[S_MIN_MATCHED] * ends.shape[0]
     for p in prange(maps.shape[0]):
-        x, y, th, _ = gm_optimize(maps[p], hits[p], grid, poses[p, 0], poses[p, 1], poses[p, 2], ends, settings,
-                                  ways)
-        _, ll, n = gm_score(maps[p], hits[p], grid, x, y, th, ends, settings)
+        h = particle(hits, p)
+        x, y, th, _ = gm_optimize(maps[p], h, grid, poses[p, 0], poses[p, 1], poses[p, 2], ends, settings, ways)
+        _, ll, n = gm_score(maps[p], h, grid, x, y, th, ends, settings)
         if ends.shape[0] > 0 and n >= n_min:
             poses[p, 0], poses[p, 1], poses[p, 2] = x, y, th
             matched[p] = 1
         else:
-            _, ll, n = gm_score(maps[p], hits[p], grid, poses[p, 0], poses[p, 1], poses[p, 2], ends, settings)
+            _, ll, n = gm_score(maps[p], h, grid, poses[p, 0], poses[p, 1], poses[p, 2], ends, settings)
             matched[p] = 0
         loglik[p] = ll
-
-
-@njit(cache=True, parallel=True)
-def hit_update(hits, grid, poses, ends):
-    """Every particle's mean end points after a scan from its pose: the cell holding each end point moves its mean
-    by (end - mean) / n, n its hits so far (capped at HIT_CAP), rounded to the int16 unit."""
-    unit = grid.res / HIT_SCALE
-    inv = 1.0 / grid.res
-    for p in prange(hits.shape[0]):
-        c, s = math.cos(poses[p, 2]), math.sin(poses[p, 2])
-        for b in range(ends.shape[0]):
-            ex = poses[p, 0] + c * ends[b, 0] - s * ends[b, 1]
-            ey = poses[p, 1] + s * ends[b, 0] + c * ends[b, 1]
-            i = int(math.floor((ey - grid.y0) * inv))
-            j = int(math.floor((ex - grid.x0) * inv))
-            if i < 0 or j < 0 or i >= grid.height or j >= grid.width:
-                continue
-            n = min(int(hits[p, i, j, 2]) + 1, HIT_CAP)
-            ox = (ex - grid.x0 - (j + 0.5) * grid.res) / unit
-            oy = (ey - grid.y0 - (i + 0.5) * grid.res) / unit
-            hits[p, i, j, 0] = int(round(hits[p, i, j, 0] + (ox - hits[p, i, j, 0]) / n))
-            hits[p, i, j, 1] = int(round(hits[p, i, j, 1] + (oy - hits[p, i, j, 1]) / n))
-            hits[p, i, j, 2] = n
