@@ -76,7 +76,8 @@ def condition_on_turn(mean, cov, turn, sigma):
 
 
 GROW_MARGIN = 2.0  # metres a growing grid adds beyond a scan's reach on the side it left (at least)
-GROW_SHARE = 0.25  # or this share of the grid's longer side, when that is more
+GROW_SHARE = 0.1  # or this share of the grid's longer side, when that is more (0.25 left the Intel log's final
+# grid 1.6 times as wide as its scans' extent, 2,016 x 2,072 cells for 1,234 x 1,234)
 
 
 def _inverse(chol):
