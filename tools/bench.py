@@ -53,8 +53,8 @@ def laser_cost():
     mb = 1e6
     rows = [("laser per particle per scan", f"{r['ms_per_particle_scan']:.2f} ms",
              f"{r['particles']} particles, Intel's first {r['scans']} scans; end points in plain grids "
-             f"{r['ms_per_particle_scan_dense']:.2f} ms ({r['ms_per_particle_scan_dense'] / r['ms_per_particle_scan']:.2f}x), "
-             f"same run: {r['same_run_dense']}"),
+             f"{r['ms_per_particle_scan_dense']:.2f} ms "
+             f"({r['ms_per_particle_scan_dense'] / r['ms_per_particle_scan']:.2f}x), same run: {r['same_run_dense']}"),
             ("laser memory per particle", f"{r['bytes_per_particle'] / mb:.2f} MB",
              f"end points in tiles: {r['end_point_bytes'] / mb:.2f} MB ({r['end_point_tiles']} tiles shared by all); "
              f"in plain grids {r['bytes_per_particle_dense'] / mb:.2f} MB "

@@ -232,7 +232,7 @@ def test_gmapping_kernels_equal_their_references():
     ends = P.scan_ends(beams, scan_of(truth, beams, rng), RES)
     maps, hits = _noisy_maps(rng)
     g = GRID.geometry
-    tiles = E.EndPoints.from_dense(hits)  # the same mean end points in copy-on-write tiles: the same results, bit for bit
+    tiles = E.EndPoints.from_dense(hits)  # the same mean end points in copy-on-write tiles: the same results exactly
     for kernel, hit_q in ((0, 0), (1, 0), (2, 0), (1, 40)):  # hit_q: cells with end points count down to -40
         settings = P.Proposal(kind="gmapping", kernel=kernel, hit_q=hit_q).vector()
         for p, (q, h) in enumerate(zip(maps[:2], hits[:2])):
