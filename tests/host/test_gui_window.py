@@ -63,7 +63,8 @@ def test_gui_window_under_xvfb_shows_map_and_routes(tmp_path):
         gui = subprocess.Popen([CRAWLER, "gui", "--target", "sim", "--particles", "200", "--out", tmp_path / "out",
                                 "--script", script], env=env, cwd=tmp_path, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
-        line = wait_for_line(gui, "script done ", timeout=60)
+        # a deadline for a hung window, not a speed figure: the 9 steps take 30-60 s at load 4-6 on 2 cores
+        line = wait_for_line(gui, "script done ", timeout=240)
         state = json.loads(line[len("script done "):])
         assert state["mode"] == "ended" and state["steps"] == 9 and state["true_points"] == 10
         shot = tmp_path / "shot.png"
