@@ -103,7 +103,7 @@ def test_keys_queue_and_space_executes_after_init(tmp_path):
     # the true route drawn is the simulated crawler's own path, one pose per step
     np.testing.assert_allclose(d["true_route"], crawler.true_path[:, :2])
     assert d["est_route"].shape == (9, 2)
-    np.testing.assert_allclose(d["est_route"][-1], g.controller.slam.best_pose[:2])
+    np.testing.assert_allclose(d["est_route"][-1], g.controller.slam.estimate[:2])  # the weighted mean pose
     assert len(d["particles"]) == 100
     assert len(d["error_cm"]) == 9 and d["error_cm"][0] == 0.0 and d["error_cm"].max() < 15.0
     err = np.hypot(*(d["true_route"] - d["est_route"]).T) * 100

@@ -20,6 +20,10 @@ def test_experiment_on_the_default_scene_and_route():
     assert r.true_poses.shape == r.est_poses.shape == (m["steps"] + 1, 3)
     np.testing.assert_allclose(r.errors, np.hypot(*(r.est_poses[:, :2] - r.true_poses[:, :2]).T))
     assert m["max_error_m"] == r.errors.max() and m["final_error_m"] == r.errors[-1]
+    # the estimate is the weighted mean pose (FastSLAM.estimate); the best particle's errors stand beside it
+    np.testing.assert_allclose(r.est_poses[-1], r.slam.mean_pose)
+    best = np.hypot(*(r.best_poses[:, :2] - r.true_poses[:, :2]).T)
+    assert m["best_particle_max_error_m"] == best.max() and m["best_particle_final_error_m"] == best[-1]
     odo = run_experiment(physics=IDEAL, particles=1, seed=4).metrics
     assert m["max_error_m"] < 0.12 and m["mean_error_m"] < odo["mean_error_m"]
     assert m["map_accuracy"] > 0.85 and m["map_wall_recall"] > 0.3
@@ -111,9 +115,10 @@ def test_accuracy_table_on_held_out_seeds_in_worker_processes(capsys):
     row = one[0]
     assert (row["likelihood"], row["start_heading"]) == ("sonar", "known")
     assert row["max_error_m"] == pytest.approx(float(np.median([m["max_error_m"] for m in direct])))
-    assert row["mean_pose_max_error_m"] == pytest.approx(float(np.median([m["mean_pose_max_error_m"] for m in direct])))
+    assert row["best_particle_max_error_m"] == pytest.approx(float(np.median([m["best_particle_max_error_m"]
+                                                                              for m in direct])))
     text = accuracy.table(one)
-    assert "weighted mean pose" in text and text.count("\n") == len(one) + 1
+    assert "best particle: final / max" in text and text.count("\n") == len(one) + 1
     assert accuracy.main(["--seeds", "1", "--particles", "1", "--first-seed", "3"]) == 0
     assert "| 1 | - | known |" in capsys.readouterr().out
     with pytest.raises(SystemExit):
@@ -221,6 +226,6 @@ def test_physical_world_table(capsys):
     assert rows[1]["published_map_strict_accuracy"] == pytest.approx(direct["published_map_strict_accuracy"])
     text = accuracy.world_table(rows)
     assert "| gap | physical |" in text and "published map: strict quality" in text
-    assert (f"| {rows[1]['mean_pose_final_error_m'] * 100:.1f} / {rows[1]['mean_pose_max_error_m'] * 100:.1f} |"
-            in text and rows[1]["mean_pose_max_error_m"] == pytest.approx(direct["mean_pose_max_error_m"]))
+    assert (f"| {rows[1]['best_particle_final_error_m'] * 100:.1f} / {rows[1]['best_particle_max_error_m'] * 100:.1f} |"
+            in text and rows[1]["best_particle_max_error_m"] == pytest.approx(direct["best_particle_max_error_m"]))
     assert f"{rows[1]['published_map_strict_accuracy'] * 100:.1f} % / {rows[1]['published_map_cells_known']:.0f}" in text

@@ -14,7 +14,7 @@ from isas_crawler.slam.fastslam import Contact, FastSLAM
 from isas_crawler.slam.grid import (LINE, GridSpec, from_tiles, map_bytes, q_to_probability, tile_flags, to_tiles,
                                     zeros_maps)
 from isas_crawler.slam.memory import prefetch, stream_copy
-from isas_crawler.slam.sensor_model import (MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, P_Q_CONFIRMED, P_Q_GUARD,
+from isas_crawler.slam.sensor_model import (MODE_HEURISTIC, MODE_MAP_ONLY, MODE_SONAR, P_FACE_COS2, P_Q_CONFIRMED, P_Q_GUARD,
                                             ModelArrays, SensorModel)
 
 NOISE = NS(sigma0=0.003, k=0.01)
@@ -57,7 +57,7 @@ def test_scan_update_matches_reference(mode, n_beams):
     # carves free space only near the axis, narrower than the beams' 15°), and one that past 0.4 m only clears occupied evidence (clear_range)
     for model in (SensorModel(), SensorModel(l_guard=0.0), SensorModel(l_guard=0.0, carve_cone=math.radians(6)),
                   SensorModel(free_range=0.4, clear_range=math.inf, carve_cone=math.radians(10)),
-                  SensorModel(w_oblique=0.8, w_long=0.3)):
+                  SensorModel(w_oblique=0.8, w_long=0.3), SensorModel(face_angle=math.radians(20), w_face=0.7)):
         params = model.vector()
         m_k, m_r = to_tiles(maps), maps.copy()
         l_k, l_r = np.zeros(n), np.zeros(n)
@@ -565,3 +565,80 @@ def test_an_off_axis_nearest_wall_makes_a_long_echo_likelier_and_its_hit_less():
     assert out["edge", 0.8, 1.2] > out["edge", 0.0, 1.2] + 0.3
     with pytest.raises(ValueError, match="w_oblique"):
         SensorModel(w_oblique=1.5)
+
+
+def _wall_map(g, p0, p1, q=40):
+    """A map with the segment p0-p1 drawn as occupied cells (q), the rest unknown."""
+    m = np.zeros(g.shape, dtype=np.int8)
+    t = np.linspace(0.0, 1.0, 400)
+    r, c = g.world_to_cell(p0[0] + t * (p1[0] - p0[0]), p0[1] + t * (p1[1] - p0[1]))
+    m[r, c] = q
+    return m
+
+
+def test_faces_reads_the_walls_direction_off_the_map_like_the_reference():
+    """faces: a cell of a straight wall faces a sensor whose ray meets it within face_angle of the wall's normal; a
+    corner's cell faces every way; a lone cell too (no direction to read). Kernel and reference agree."""
+    g = GridSpec.around(0.0, 0.0, 3.0, 0.02)
+    q_min = 20
+    cos2 = math.cos(2 * math.radians(20))
+    wall = _wall_map(g, (-1.0, 0.5), (1.0, 0.5))  # horizontal: its normal is the y axis
+    corner = wall.copy() | _wall_map(g, (0.5, 0.5), (0.5, 1.2))
+    lone = np.zeros(g.shape, dtype=np.int8)
+    lone[g.world_to_cell(0.3, 0.5)] = 40
+
+    def both(m, x):
+        i, j = (int(v) for v in g.world_to_cell(x, 0.5))
+        dx, dy = g.x0 + (j + 0.5) * g.res, g.y0 + (i + 0.5) * g.res  # the sensor at the origin
+        k = K.faces(to_tiles(m), g.geometry, i, j, dx, dy, q_min, cos2)
+        assert k == R.faces(m, i, j, dx, dy, q_min, cos2)
+        return k
+    assert both(wall, 0.0) and both(wall, 0.1)  # incidence 0° and 11°
+    assert not both(wall, 0.3) and not both(wall, -0.5)  # 31° and 45°
+    assert both(corner, 0.5)  # the corner cell: an L in the window, no one direction
+    assert both(lone, 0.3)
+    # many cells of a few walls at every slant, seen from random sensor positions
+    rng = np.random.default_rng(4)
+    m = np.zeros(g.shape, dtype=np.int8)
+    for _ in range(6):
+        a, b = rng.uniform(-1.3, 1.3, 2), rng.uniform(-1.3, 1.3, 2)
+        m |= _wall_map(g, a, b, int(rng.integers(10, 60)))
+    tiles = to_tiles(m)
+    ii, jj = np.nonzero(m >= q_min)
+    n_true = 0
+    for i, j in zip(ii[::7], jj[::7]):
+        sx, sy = rng.uniform(-1.0, 1.0, 2)
+        dx, dy = g.x0 + (j + 0.5) * g.res - sx, g.y0 + (i + 0.5) * g.res - sy
+        k = K.faces(tiles, g.geometry, int(i), int(j), dx, dy, q_min, cos2)
+        assert k == R.faces(m, int(i), int(j), dx, dy, q_min, cos2)
+        n_true += k
+    assert 0 < n_true < len(ii[::7])
+
+
+def test_a_wall_at_a_slant_in_the_cone_does_not_make_a_facing_walls_echo_unlikely():
+    """face_angle: a wall crossing the cone at a slant is nearer than a facing wall behind it; the reading of the
+    facing wall is then far likelier with the facing term than without, and the slanted wall's own range (which
+    a smooth wall at that slant would not send) less. Kernel and reference agree, on the map before the beam."""
+    g = GridSpec.around(0.0, 0.0, 3.0, 0.02)
+    beam = beam_array([NS(x=0.0, y=0.0, angle=0.0, cone=math.radians(30), max_range=2.0)], NOISE)[0]
+    q = _wall_map(g, (1.0, -0.6), (1.0, 0.6), 60)  # facing the beam at 1 m
+    q |= _wall_map(g, (0.45, 0.12), (0.95, 0.4), 60)  # at 30° to the axis, across the cone's upper edge
+    out = {}
+    for face in (0.0, math.radians(20)):
+        params = SensorModel(face_angle=face, w_face=0.8).vector()
+        for z in (1.0, 0.5):
+            tiles = to_tiles(q)
+            ll_k, _, _ = K.beam_update(tiles, g.geometry, np.zeros(3), beam, z, arrays(params))
+            ll_r = R.beam_log_likelihood(q, g.geometry, np.zeros(3), beam, z, arrays(params))
+            assert ll_k == pytest.approx(ll_r, abs=1e-12)
+            out[face > 0, z] = ll_k
+    assert out[True, 1.0] > out[False, 1.0] + 1.0
+    assert out[True, 0.5] < out[False, 0.5]
+    params = SensorModel(face_angle=math.radians(20)).vector()
+    z_face = K._cone_nearest_facing(to_tiles(q), g.geometry, 0.0, 0.0, 1.0, 0.0, beam[B_TAN_HALF], 1.9,
+                                    int(params[P_Q_CONFIRMED]), params[P_FACE_COS2])
+    assert z_face == pytest.approx(1.0, abs=0.02)
+    assert z_face == R.cone_nearest_facing(q, g.geometry, np.zeros(3), beam, 1.9, params[P_Q_CONFIRMED],
+                                           params[P_FACE_COS2])
+    with pytest.raises(ValueError, match="face_angle"):
+        SensorModel(face_angle=-0.1)

@@ -187,7 +187,7 @@ class Controller:
         return None if p is None else np.asarray(p, float).copy()
 
     def _record(self, name, ranges, truth, updated=True) -> None:
-        est = self.slam.best_pose.copy()
+        est = np.array(self.slam.estimate, float)  # the weighted mean pose (FastSLAM.estimate)
         with self._lock:
             self.motions.append(name)
             self.est_route.append(est)
@@ -214,7 +214,7 @@ class Controller:
         return self.truth is not None
 
     def errors(self) -> np.ndarray | None:
-        """Position error of the best particle per step (metres), or None without ground truth."""
+        """Position error of the filter's estimate (FastSLAM.estimate) per step (metres), or None without ground truth."""
         with self._lock:
             if not self.true_route or len(self.true_route) != len(self.est_route):
                 return None

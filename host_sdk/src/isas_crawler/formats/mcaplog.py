@@ -103,8 +103,9 @@ STEP_TOPICS = ("/map", "/pose/estimate", "/pose/true", "/route/estimate", "/rout
 
 @dataclass
 class StepFrame:
-    """The filter after one step: the best particle's pose and log-odds map, every particle, the true pose."""
-    best_pose: np.ndarray
+    """The filter after one step: its pose estimate (FastSLAM.estimate), the best particle's log-odds map, every
+    particle, the true pose."""
+    estimate: np.ndarray
     q: np.ndarray  # (H, W) int8 log-odds of the best particle
     particles: np.ndarray  # (N, 3)
     weights: np.ndarray  # (N,)
@@ -124,7 +125,7 @@ class FrameRecorder:
         slam = controller.slam
         self.grid = slam.grid
         truth = controller.true_route[-1] if len(controller.true_route) == len(controller.est_route) else None
-        self.frames.append(StepFrame(np.array(slam.best_pose, float), slam.best_log_odds().copy(),
+        self.frames.append(StepFrame(np.array(slam.estimate, float), slam.best_log_odds().copy(),
                                      np.array(slam.poses, float), np.array(slam.weights, float),
                                      None if truth is None else np.array(truth, float), time.time(), slam.grid))
 
@@ -222,8 +223,8 @@ def run_messages(records, frames, grid: GridSpec | None, beams=()) -> list[tuple
     for ns, f in zip(times, frames):
         stamp = _stamp(ns)
         msgs.append((ns, "/map", grid_message(ns, f.q, f.grid or grid)))
-        msgs.append((ns, "/pose/estimate", {"timestamp": stamp, "frame_id": MAP_FRAME, "pose": _pose(f.best_pose)}))
-        est_route.append(_pose(f.best_pose))
+        msgs.append((ns, "/pose/estimate", {"timestamp": stamp, "frame_id": MAP_FRAME, "pose": _pose(f.estimate)}))
+        est_route.append(_pose(f.estimate))
         msgs.append((ns, "/route/estimate", {"timestamp": stamp, "frame_id": MAP_FRAME, "poses": list(est_route)}))
         if f.true_pose is not None:
             msgs.append((ns, "/pose/true", {"timestamp": stamp, "frame_id": MAP_FRAME, "pose": _pose(f.true_pose)}))

@@ -333,7 +333,7 @@ def log_to_mcap(log_path, mcap_path, progress=None, calibration=None, **settings
                           used["gyro"], used["unknown_heading_deg"], used["start"], records, frames=True)
     recorder = next(o for o in ctl.observers if isinstance(o, FrameRecorder))
     logged = [r["pose"] for r in records if r["type"] == "pose" and r.get("kind") == "estimated"]
-    ours = [f.best_pose for f in recorder.frames]
+    ours = [f.estimate for f in recorder.frames]
     strayed = None
     if len(logged) == len(ours) and ours:
         strayed = float(max(math.hypot(a[0] - b[0], a[1] - b[1]) for a, b in zip(logged, ours)))

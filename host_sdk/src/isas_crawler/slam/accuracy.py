@@ -30,7 +30,7 @@ import numpy as np
 from .experiment import PRIOR_MAPS, run_experiment
 from .sensor_model import SensorModel
 
-COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "mean_pose_final_error_m", "mean_pose_max_error_m",
+COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "best_particle_final_error_m", "best_particle_max_error_m",
            "path_max_error_m", "map_accuracy", "map_wall_recall")
 
 
@@ -128,7 +128,7 @@ WORLD_SCENES = ("table", "slanted", "gap", "alcove")
 WORLDS = ("ideal", "ideal, gyro", "physical", "physical, gyro", "physical, gait calibrated")
 DEFAULT_WORLDS = WORLDS[:4]  # the docs' table; "gait calibrated": --world-kinds
 CALIBRATION_SEED = 1000  # the calibration's own walk: never one of the table's seeds
-WORLD_COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "mean_pose_final_error_m", "mean_pose_max_error_m",
+WORLD_COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "best_particle_final_error_m", "best_particle_max_error_m",
                  "final_heading_error_deg", "max_heading_error_deg",
                  "published_map_strict_accuracy", "published_map_cells_known", "published_map_wall_recall",
                  "published_map_free_outside", "map_strict_accuracy", "map_cells_known", "map_accuracy",
@@ -201,15 +201,15 @@ def run_worlds(seeds=10, first_seed=0, scenes=WORLD_SCENES, worlds=DEFAULT_WORLD
 def world_table(rows) -> str:
     """The --worlds table: position, heading, then the published map (publish.rebuild_map: the goal's strict map
     quality) and the best particle's own map beside it, each with the cells it knows."""
-    lines = ["| scene | world | final error (cm) | max error (cm) | mean error (cm) | weighted mean pose: final / max (cm) "
+    lines = ["| scene | world | final error (cm) | max error (cm) | mean error (cm) | best particle: final / max (cm) "
              "| heading error: final / max (°) | "
              "published map: strict quality / cells known / walls found / free cells outside | "
              "best particle's map: strict quality / cells known / walls found / free cells outside |",
              "|" + "---|" * 9]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['world']} | {r['final_error_m'] * 100:.1f} | {r['max_error_m'] * 100:.1f} | "
-                     f"{r['mean_error_m'] * 100:.1f} | {r['mean_pose_final_error_m'] * 100:.1f} / "
-                     f"{r['mean_pose_max_error_m'] * 100:.1f} | {r['final_heading_error_deg']:.1f} / "
+                     f"{r['mean_error_m'] * 100:.1f} | {r['best_particle_final_error_m'] * 100:.1f} / "
+                     f"{r['best_particle_max_error_m'] * 100:.1f} | {r['final_heading_error_deg']:.1f} / "
                      f"{r['max_heading_error_deg']:.1f} | {r['published_map_strict_accuracy'] * 100:.1f} % / "
                      f"{r['published_map_cells_known']:.0f} / {r['published_map_wall_recall'] * 100:.0f} % / "
                      f"{r['published_map_free_outside']:.0f} | {r['map_strict_accuracy'] * 100:.1f} % / "
@@ -233,7 +233,7 @@ def run_prior_maps(seeds=10, particles=1000, progress=None, model=None, jobs=Non
         per_seed = results[i * seeds:(i + 1) * seeds]
         row = {"prior_map": prior or "none (the real run)", "particles": particles, "seeds": seeds,
                "first_seed": first_seed}
-        for c in ("final_error_m", "max_error_m", "mean_error_m", "mean_pose_max_error_m",
+        for c in ("final_error_m", "max_error_m", "mean_error_m", "best_particle_max_error_m",
                   "nearest_particle_max_error_m", "half_weight_max_error_m", "truth_beyond_belief_share"):
             row[c] = float(np.median([m[c] for m in per_seed]))
         rows.append(row)
@@ -242,13 +242,13 @@ def run_prior_maps(seeds=10, particles=1000, progress=None, model=None, jobs=Non
 
 
 def prior_table(rows) -> str:
-    lines = ["| map given beforehand | final error (cm) | max error (cm) | mean error (cm) | max error, weighted mean "
-             "pose (cm) | max error of the nearest particle (cm) | max error within which half the weight lies (cm) | "
+    lines = ["| map given beforehand | final error (cm) | max error (cm) | mean error (cm) | max error, best "
+             "particle (cm) | max error of the nearest particle (cm) | max error within which half the weight lies (cm) | "
              "steps with the truth beyond 90 % of the weight |",
              "|" + "---|" * 8]
     for r in rows:
         lines.append(f"| {r['prior_map']} | {r['final_error_m'] * 100:.1f} | {r['max_error_m'] * 100:.1f} | "
-                     f"{r['mean_error_m'] * 100:.1f} | {r['mean_pose_max_error_m'] * 100:.1f} | "
+                     f"{r['mean_error_m'] * 100:.1f} | {r['best_particle_max_error_m'] * 100:.1f} | "
                      f"{r['nearest_particle_max_error_m'] * 100:.1f} | {r['half_weight_max_error_m'] * 100:.1f} | "
                      f"{r['truth_beyond_belief_share'] * 100:.0f} % |")
     return "\n".join(lines)
@@ -256,12 +256,12 @@ def prior_table(rows) -> str:
 
 def table(rows) -> str:
     head = ("| particles | likelihood | start heading | final error (cm) | max error (cm) | mean error (cm) | "
-            "weighted mean pose: final / max (cm) | max error of the final path (cm) | map cells right | walls found |")
+            "best particle: final / max (cm) | max error of the final path (cm) | map cells right | walls found |")
     lines = [head, "|" + "---|" * 10]
     for r in rows:
         lines.append(f"| {r['particles']} | {r['likelihood']} | {r['start_heading']} | "
                      f"{r['final_error_m'] * 100:.1f} | {r['max_error_m'] * 100:.1f} | {r['mean_error_m'] * 100:.1f} | "
-                     f"{r['mean_pose_final_error_m'] * 100:.1f} / {r['mean_pose_max_error_m'] * 100:.1f} | "
+                     f"{r['best_particle_final_error_m'] * 100:.1f} / {r['best_particle_max_error_m'] * 100:.1f} | "
                      f"{r['path_max_error_m'] * 100:.1f} | {r['map_accuracy'] * 100:.1f} % | "
                      f"{r['map_wall_recall'] * 100:.0f} % |")
     return "\n".join(lines)

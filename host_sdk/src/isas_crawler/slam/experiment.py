@@ -32,8 +32,8 @@ FILTER_CONE = math.radians(30.0)
 @dataclass
 class ExperimentResult:
     true_poses: np.ndarray  # (K + 1, 3): the start, then after every motion
-    est_poses: np.ndarray  # (K + 1, 3): the best particle's pose at each step (filtering estimate)
-    mean_poses: np.ndarray  # (K + 1, 3): the weighted mean pose at each step
+    est_poses: np.ndarray  # (K + 1, 3): the filter's estimate at each step (FastSLAM.estimate: the weighted mean)
+    best_poses: np.ndarray  # (K + 1, 3): the best particle's pose at each step
     best_path: np.ndarray  # (K + 1, 3): the final best particle's ancestry (smoothed by resampling)
     errors: np.ndarray  # (K + 1,) metres, |est - true| in position
     motions: list[str]
@@ -265,8 +265,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     slam.update(scan)
     rest()
     true_poses = [crawler.true_pose]
-    est = [slam.best_pose]
-    est_mean = [slam.mean_pose]
+    est = [slam.estimate]
+    est_best = [slam.best_pose]
     spread = [particle_spread(slam, crawler.true_pose)]
     belief = [belief_quantile(slam, crawler.true_pose)]
     if on_step:
@@ -280,8 +280,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         turn = zero.correct(crawler.imu().turn, moved.duration) if gyro else None
         slam.step(name, scan, turn=turn, turn_sigma=turn_sigma, duration=GyroZero.summed_seconds(moved.duration))
         true_poses.append(crawler.true_pose)
-        est.append(slam.best_pose)
-        est_mean.append(slam.mean_pose)
+        est.append(slam.estimate)
+        est_best.append(slam.best_pose)
         spread.append(particle_spread(slam, crawler.true_pose))
         belief.append(belief_quantile(slam, crawler.true_pose))
         if on_step:
@@ -291,8 +291,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     true_poses = np.array(true_poses)
     est = np.array(est)
     errors = np.hypot(est[:, 0] - true_poses[:, 0], est[:, 1] - true_poses[:, 1])
-    est_mean = np.array(est_mean)
-    mean_err = np.hypot(est_mean[:, 0] - true_poses[:, 0], est_mean[:, 1] - true_poses[:, 1])
+    est_best = np.array(est_best)
+    best_err = np.hypot(est_best[:, 0] - true_poses[:, 0], est_best[:, 1] - true_poses[:, 1])
     path = slam.best_path[1:]  # [0] is the prior before the first scan
     path_err = np.hypot(path[:, 0] - true_poses[:, 0], path[:, 1] - true_poses[:, 1])
     ml = slam.best_map()
@@ -312,8 +312,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         "prior_map": prior_map,
         "gyro": bool(gyro),
         "final_heading_error_rad": float(heading_err[-1]),
-        "mean_pose_final_error_m": float(mean_err[-1]),
-        "mean_pose_max_error_m": float(mean_err.max()),
+        "best_particle_final_error_m": float(best_err[-1]),
+        "best_particle_max_error_m": float(best_err.max()),
         "path_max_error_m": float(path_err.max()),
         "nearest_particle_max_error_m": float(spread[:, 0].max()),
         "half_weight_max_error_m": float(spread[:, 1].max()),
@@ -329,5 +329,5 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         **map_quality(ml, truth, inside),
         **{"published_" + k: v for k, v in map_quality(published, truth, inside).items()},
     }
-    return ExperimentResult(true_poses, est, est_mean, path, errors, route, metrics, grid, ml, truth, slam, scans,
+    return ExperimentResult(true_poses, est, est_best, path, errors, route, metrics, grid, ml, truth, slam, scans,
                             published)

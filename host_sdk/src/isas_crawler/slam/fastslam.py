@@ -535,11 +535,22 @@ class FastSLAM:
         return out
 
     @property
+    def estimate(self) -> np.ndarray:
+        """The filter's pose estimate, what the SDK reports (Controller, its routes and logs, the experiment's
+        errors): the weighted mean pose (mean_pose). Measured against the best particle (best_pose) in the
+        physical world on tuning seeds 10-29 of three scenes, its maximum error was lower in every scene at about
+        the same final error (docs/slam.md, "Session 9"); the best particle's path (best_path) stays what the
+        published map is rebuilt from, since it is one particle's consistent history."""
+        return self.mean_pose
+
+    @property
     def mean_pose(self) -> np.ndarray:
-        """Weighted mean (x, y) and circular mean heading."""
+        """Weighted mean (x, y) and circular mean heading; (x, y) as offsets from the first particle, so a set of
+        equal poses (the start) gives that pose exactly, not to the weights' rounding."""
         w = self.weights
         th = math.atan2(float(w @ np.sin(self.poses[:, 2])), float(w @ np.cos(self.poses[:, 2])))
-        return np.array([w @ self.poses[:, 0], w @ self.poses[:, 1], th])
+        x0, y0 = self.poses[0, 0], self.poses[0, 1]
+        return np.array([x0 + w @ (self.poses[:, 0] - x0), y0 + w @ (self.poses[:, 1] - y0), th])
 
     def log_odds(self, k: int) -> np.ndarray:
         """Particle k's map as an (H, W) int8 grid of log-odds steps (grid.LOG_ODDS_STEP each)."""

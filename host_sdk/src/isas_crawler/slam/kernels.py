@@ -22,7 +22,8 @@ from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_C
                            P_CLEAR_RANGE, P_FREE_RANGE,
                            P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR, P_P_NOECHO_OBSTACLE, P_Q_FREE,
                            P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_GUARD, P_Q_MAX, P_Q_OCC, P_TEMPER, P_W_HIT, P_W_LONG,
-                           P_W_NEW, P_W_OBLIQUE, P_W_RAND, P_W_SHORT, P_W_TENTATIVE)
+                           P_W_NEW, P_W_OBLIQUE, P_W_RAND, P_W_SHORT, P_W_TENTATIVE, P_FACE_COS2, P_W_FACE,
+                           FACE_LINE, FACE_MIN_CELLS, FACE_WINDOW)
 
 _EPS_A = 1e-12
 SCAN_CHUNKS = 64  # scan_update splits the particles into this many chunks (a scratch each, any thread count)
@@ -316,6 +317,104 @@ def _cone_nearest_sure(cells, grid, sx, sy, ca, sa, t, r_cap, q_min):
 
 
 @njit(cache=True, inline="always")
+def tile_index(i, j, tw):
+    """Offset of cell (i, j) in a tiled map (grid.to_tiles): its tile's 64 cells, row by row."""
+    return (((i >> TILE_SHIFT) * tw + (j >> TILE_SHIFT)) << (2 * TILE_SHIFT)) + ((i & TILE_MASK) << TILE_SHIFT) + \
+        (j & TILE_MASK)
+
+
+@njit(cache=True, inline="always")
+def faces(cells, grid, i, j, dx, dy, q_min, cos2):
+    """Whether the wall through cell (i, j), (dx, dy) from the sensor, faces the beam (SensorModel.face_angle):
+    the principal axis of the cells with q >= q_min within FACE_WINDOW of it is the wall's direction; the ray
+    meets the wall within face_angle of its normal when cos(2 incidence) >= cos2. The doubled angles need no
+    trigonometry: with the window's moments (integers, n times the covariance) A = n Sxx - Sx^2, C, B likewise,
+    the normal's doubled direction is -(A - C, 2B) / L, L = sqrt((A - C)^2 + 4 B^2), the ray's is
+    (dx^2 - dy^2, 2 dx dy) / r^2. Fewer than FACE_MIN_CELLS cells, or L < FACE_LINE (A + C) (not a line: a
+    corner, a blob): facing every way. reference.faces."""
+    height, width, tw = grid[0], grid[1], grid[2]
+    n = 0
+    sx = 0
+    sy = 0
+    sxx = 0
+    syy = 0
+    sxy = 0
+    for di in range(-FACE_WINDOW, FACE_WINDOW + 1):
+        ii = i + di
+        if ii < 0 or ii >= height:
+            continue
+        for dj in range(-FACE_WINDOW, FACE_WINDOW + 1):
+            jj = j + dj
+            if jj < 0 or jj >= width:
+                continue
+            if cells[tile_index(ii, jj, tw)] >= q_min:
+                n += 1
+                sx += dj
+                sy += di
+                sxx += dj * dj
+                syy += di * di
+                sxy += di * dj
+    if n < FACE_MIN_CELLS:
+        return True
+    a = float(n * sxx - sx * sx)
+    c = float(n * syy - sy * sy)
+    b = float(n * sxy - sx * sy)
+    tr = a + c
+    ell = math.sqrt((a - c) * (a - c) + 4.0 * b * b)
+    if tr <= 0.0 or ell < FACE_LINE * tr:
+        return True
+    r2 = dx * dx + dy * dy
+    return -((a - c) * (dx * dx - dy * dy) + 4.0 * b * dx * dy) >= cos2 * ell * r2
+
+
+@njit(cache=True, inline="always")
+def _cone_nearest_facing(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, cos2):
+    """Distance to the nearest cell with q >= q_min in the cone up to r_cap whose wall faces the beam (faces; inf:
+    none), on the map before the beam: tile by tile as _cone_nearest, the flagged tiles' cells nearer than the
+    nearest facing one so far tested with in_cone and then faces. reference.cone_nearest_facing."""
+    height, width, tw, x0, y0, res = grid
+    hw = 0.5 * res
+    r_cap2 = r_cap * r_cap
+    best2 = math.inf
+    ch = max(half_cos(t), 1e-3)
+    xlo, xhi, ylo, yhi = cone_extent(ca, sa, t, r_cap)
+    pad = hw / ch + _EPS_X
+    inv = 1.0 / res
+    i0 = max(int(math.floor((sy + ylo - pad - y0) * inv)), 0)
+    i1 = min(int(math.floor((sy + yhi + pad - y0) * inv)), height - 1)
+    j0 = max(int(math.floor((sx + xlo - pad - x0) * inv)), 0)
+    j1 = min(int(math.floor((sx + xhi + pad - x0) * inv)), width - 1)
+    if i1 < i0 or j1 < j0:
+        return math.inf
+    rho = (TILE - 1) * 0.5 * math.sqrt(2.0) * res * (1.0 + 1e-9) + _EPS_X
+    wedge_pad = rho / ch
+    r_out2 = (r_cap + rho) * (r_cap + rho)
+    fb0 = flag_base(height, tw)
+    for ti in range(i0 >> TILE_SHIFT, (i1 >> TILE_SHIFT) + 1):
+        cy = y0 + ((ti << TILE_SHIFT) + 0.5 * TILE) * res - sy
+        for tj in range(j0 >> TILE_SHIFT, (j1 >> TILE_SHIFT) + 1):
+            if cells[fb0 + ti * tw + tj] == 0:
+                continue
+            cx = x0 + ((tj << TILE_SHIFT) + 0.5 * TILE) * res - sx
+            along = cx * ca + cy * sa
+            across = abs(cy * ca - cx * sa)
+            if along < -rho or cx * cx + cy * cy > r_out2 or (across > along * t + wedge_pad and across > hw + rho):
+                continue
+            base = ((ti * tw + tj) << (2 * TILE_SHIFT))
+            for u in range(TILE * TILE):
+                if cells[base + u] >= q_min:
+                    i = (ti << TILE_SHIFT) + (u >> TILE_SHIFT)
+                    j = (tj << TILE_SHIFT) + (u & TILE_MASK)
+                    dx = x0 + (j + 0.5) * res - sx
+                    dy = y0 + (i + 0.5) * res - sy
+                    r2 = dx * dx + dy * dy
+                    if r2 < best2 and in_cone(dx, dy, ca, sa, t, hw, r_cap2) and faces(cells, grid, i, j, dx, dy,
+                                                                                       q_min, cos2):
+                        best2 = r2
+    return math.sqrt(best2)
+
+
+@njit(cache=True, inline="always")
 def _cone_has_occupied(cells, grid, sx, sy, ca, sa, t, r_cap):
     """Any cell with q > 0 in the cone up to r_cap, the same cells as reference.cone_mask finds."""
     return _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, 1, True) < math.inf
@@ -398,6 +497,7 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
     ll = 0.0
     sigma_e = 1.0
     b = 0.0
+    z_face = math.inf
     if no_echo:
         if want_ll:
             hit = _cone_has_occupied(cells, grid, sx, sy, ca, sa, t, r_max)
@@ -428,6 +528,9 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
         r_ll = min(r_max, z + params[P_CAP_K] * sigma_e)
         r_ll2 = r_ll * r_ll if want_ll else -1.0
         r_cap = max(r_ll, z + b) if want_ll else z + b
+        if want_ll and params[P_W_FACE] > 0.0:  # SensorModel.face_angle: on the map before this beam
+            z_face = _cone_nearest_facing(cells, grid, sx, sy, ca, sa, t, r_ll, int(params[P_Q_CONFIRMED]),
+                                          params[P_FACE_COS2])
     if r_cap <= 0.0:
         return ll, 0.0, 0
     r_free2 = r_free * r_free if r_free > 0.0 else -1.0
@@ -532,6 +635,9 @@ def beam_update_into(cells, grid, pose, c, s, beam, z, model, spans, ahead):
             w_t = params[P_W_TENTATIVE]
             p = w_t * p + (1.0 - w_t) * range_likelihood(z, math.sqrt(z_sure2), n_band, n_known, sigma_e, b, r_max,
                                                          params, u_sure)
+        w_f = params[P_W_FACE]
+        if w_f > 0.0:  # or the echo came from the nearest wall that faces the beam (SensorModel.face_angle)
+            p = (1.0 - w_f) * p + w_f * range_likelihood(z, z_face, n_band, n_known, sigma_e, b, r_max, params, 0.0)
         ll = params[P_TEMPER] * math.log(p)
     return ll, sq, n
 

@@ -15,7 +15,7 @@ from .sensor_model import (MODE_HEURISTIC, MODE_SONAR, P_BAND_K, P_BAND_MIN, P_C
                            P_CLEAR_RANGE, P_FREE_RANGE, P_LAMBDA_SHORT, P_NOECHO_FREE_RANGE, P_P_NOECHO_CLEAR,
                            P_P_NOECHO_OBSTACLE, P_Q_FREE, P_OCC_WIDTH, P_Q_CONFIRMED, P_Q_MAX, P_Q_OCC, P_TEMPER,
                            P_W_HIT, P_W_NEW, P_W_OBLIQUE, P_W_RAND, P_W_SHORT, P_W_TENTATIVE, P_Q_GUARD,
-                           P_W_LONG)
+                           P_W_LONG, P_FACE_COS2, P_W_FACE, FACE_LINE, FACE_MIN_CELLS, FACE_WINDOW)
 
 
 def wrap_angle(a):
@@ -90,6 +90,11 @@ def beam_log_likelihood(q, grid, pose, beam, z, model):
     if z_sure > z_min:  # the nearest occupied cell is tentative: or the echo came from the nearest confirmed one
         w_t = params[P_W_TENTATIVE]
         p = w_t * p + (1.0 - w_t) * range_likelihood(z, z_sure, n_band, n_known, sigma_e, b, r_max, params, u_sure)
+    w_f = params[P_W_FACE]
+    if w_f > 0.0:  # or from the nearest wall that faces the beam (SensorModel.face_angle)
+        z_face = cone_nearest_facing(q, grid, pose, beam, min(r_max, z + params[P_CAP_K] * sigma_e),
+                                     params[P_Q_CONFIRMED], params[P_FACE_COS2])
+        p = (1.0 - w_f) * p + w_f * range_likelihood(z, z_face, n_band, n_known, sigma_e, b, r_max, params, 0.0)
     return params[P_TEMPER] * math.log(p)
 
 
@@ -118,6 +123,41 @@ def range_likelihood(z, z_min, n_band, n_known, sigma_e, b, r_max, params, u_min
     elif z > z_min + b:  # a long echo (SensorModel.w_long), and the direct echo z*'s wall did not send (w_oblique)
         p += (params[P_W_LONG] + (1.0 - g) * params[P_W_HIT]) / max(r_max - z_min, b)
     return p
+
+
+def faces(q, i, j, dx, dy, q_min, cos2):
+    """Whether the wall through cell (i, j) of the (H, W) map q, (dx, dy) from the sensor, faces the beam: the
+    principal axis of the cells with q >= q_min in the FACE_WINDOW around it, by its doubled angle (kernels.faces)."""
+    w = FACE_WINDOW
+    i0, i1, j0, j1 = max(i - w, 0), min(i + w, q.shape[0] - 1), max(j - w, 0), min(j + w, q.shape[1] - 1)
+    di, dj = np.nonzero(q[i0:i1 + 1, j0:j1 + 1] >= q_min)
+    di, dj = di + (i0 - i), dj + (j0 - j)
+    n = len(di)
+    if n < FACE_MIN_CELLS:
+        return True
+    a = float(n * int((dj * dj).sum()) - int(dj.sum()) ** 2)
+    c = float(n * int((di * di).sum()) - int(di.sum()) ** 2)
+    b = float(n * int((di * dj).sum()) - int(di.sum()) * int(dj.sum()))
+    ell = math.sqrt((a - c) * (a - c) + 4.0 * b * b)
+    if a + c <= 0.0 or ell < FACE_LINE * (a + c):
+        return True
+    return -((a - c) * (dx * dx - dy * dy) + 4.0 * b * dx * dy) >= cos2 * ell * (dx * dx + dy * dy)
+
+
+def cone_nearest_facing(q, grid, pose, beam, r_cap, q_min, cos2):
+    """Distance to the nearest cell with q >= q_min in the cone up to r_cap whose wall faces the beam (faces)."""
+    mask, r2 = cone_mask(grid, pose, beam, r_cap)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    sx = pose[0] + c * beam[B_X] - s * beam[B_Y]
+    sy = pose[1] + s * beam[B_X] + c * beam[B_Y]
+    ii, jj = np.nonzero(mask & (q >= q_min))
+    for k in np.argsort(r2[ii, jj], kind="stable"):
+        i, j = int(ii[k]), int(jj[k])
+        dx = grid.x0 + (j + 0.5) * grid.res - sx
+        dy = grid.y0 + (i + 0.5) * grid.res - sy
+        if faces(q, i, j, dx, dy, q_min, cos2):
+            return math.sqrt(r2[i, j])
+    return math.inf
 
 
 def cone_nearest_sure(q, grid, pose, beam, r_cap, q_min):

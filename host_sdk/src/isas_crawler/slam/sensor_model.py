@@ -16,7 +16,14 @@ from .grid import Q_MAX, log_odds_to_q, q_to_probability
 (P_Q_OCC, P_Q_FREE, P_Q_MAX, P_FREE_RANGE, P_NOECHO_FREE_RANGE, P_BAND_MIN, P_BAND_K, P_W_HIT, P_W_NEW,
  P_W_SHORT, P_W_RAND, P_P_NOECHO_OBSTACLE, P_P_NOECHO_CLEAR, P_LAMBDA_SHORT, P_CAP_K, P_TEMPER, P_OCC_WIDTH,
  P_CELL_VAR, P_Q_CONFIRMED, P_W_TENTATIVE, P_Q_GUARD, P_W_LONG, P_CARVE_TAN, P_CLEAR_RANGE, P_W_OBLIQUE,
- P_COUNT) = range(26)
+ P_FACE_COS2, P_W_FACE, P_COUNT) = range(28)
+
+# SensorModel.face_angle: a confirmed cell's wall direction is read off the confirmed cells within FACE_WINDOW cells
+# of it (a (2 FACE_WINDOW + 1)^2 window); at least FACE_MIN_CELLS of them, lying along a line at least FACE_LINE
+# straight (1: a line, 0: no direction; a corner or a blob is below it), or the cell counts as facing every way
+FACE_WINDOW = 2
+FACE_MIN_CELLS = 3
+FACE_LINE = 0.5
 
 MODE_SONAR, MODE_HEURISTIC, MODE_MAP_ONLY = 0, 1, 2
 LIKELIHOODS = {"sonar": MODE_SONAR, "heuristic": MODE_HEURISTIC}
@@ -71,6 +78,19 @@ class SensorModel:
       away. The hit term keeps g = 1 - w_oblique u^2 of w_hit, and the rest, (1 - g) w_hit, goes to the long
       echo beyond z* (uniform, as w_long): the HC-SR04's two-way pattern is -6 dB at the edge of the filter's
       30° cone, and a mirror beyond its critical angle returns nothing (acoustics.py); 0: off.
+    Facing walls (MURIEL's idea, Konolige 1997: a sonar hears a surface it meets near face-on): face_angle > 0
+      reads each confirmed cell's wall direction off the particle's own map (the principal axis of the confirmed
+      cells in the FACE_WINDOW around it, when they lie along a line, FACE_LINE; a corner or a lone cell faces
+      every way: a concave corner is a retro-reflector) and calls the cell facing when the ray from the sensor
+      meets that wall within face_angle of its normal. z*_face is the nearest facing cell in the cone, and
+      p = (1 - w_face) p(z | the cells above) + w_face p(z | z*_face): the echo came from the nearest wall, or
+      from the nearest wall that faces the beam (a wall at a slant mirrors the beam away; smooth walls at 40 kHz
+      have a critical angle of about 8°, rough ones about 35°, the filter does not know which). Without it, a
+      wall mapped at a slant near the cone's edge makes a reading that passes it unlikely, and since the map
+      behind a walking crawler is known and the map ahead of it is not, that edge sits mostly on the cone's
+      trailing side: the particles turned away from it win, a steady heading pull (docs/slam.md, "Session 9").
+      0: off, the default: on the physical world's tuning seeds it was not better everywhere (face_angle 20°,
+      w_face 0.9: the table's maximum lower, the slanted wall's higher; 12-30° and w_face 1 worse).
     """
 
     l_occ: float = 0.85
@@ -97,6 +117,8 @@ class SensorModel:
     carve_cone: float = 0.0
     clear_range: float = 0.0
     w_oblique: float = 0.0
+    face_angle: float = 0.0
+    w_face: float = 0.5
 
     def __post_init__(self):
         if not (self.l_occ > 0 and self.l_free < 0):
@@ -118,6 +140,8 @@ class SensorModel:
             raise ValueError("w_oblique must lie in [0, 1] (0: off)")
         if not 0 <= self.carve_cone < math.pi:
             raise ValueError("carve_cone must lie in [0, pi) rad (0: the beam's cone)")
+        if not 0 <= self.face_angle <= 0.5 * math.pi or not 0 <= self.w_face <= 1:
+            raise ValueError("face_angle must lie in [0, pi/2] rad (0: off), w_face in [0, 1]")
         if self.l_confirmed <= 0:
             raise ValueError("l_confirmed must be > 0")
         if self.cell_var < 0:
@@ -134,9 +158,10 @@ class SensorModel:
         on a wall at a slant, carves only noecho_free_range) and is unlikely where the map holds a wall in the
         beam. A laser is not a sonar in a room of mirrors: its readings carve free space to the reading however
         long (free_range inf), and neither the multipath guard nor the long-echo term applies (l_guard 0,
-        w_long 0: issue 13's sonar defaults). Other fields as given."""
+        w_long 0: issue 13's sonar defaults), nor the facing walls (face_angle 0: a laser's spot is scattered back
+        by any matt surface, whatever its slant). Other fields as given."""
         return cls(**{"noecho_free_range": math.inf, "p_noecho_obstacle": 0.02, "p_noecho_clear": 0.98,
-                      "free_range": math.inf, "l_guard": 0.0, "w_long": 0.0, **fields})
+                      "free_range": math.inf, "l_guard": 0.0, "w_long": 0.0, "face_angle": 0.0, **fields})
 
     def vector(self) -> np.ndarray:
         v = np.zeros(P_COUNT, dtype=np.float64)
@@ -165,6 +190,8 @@ class SensorModel:
         v[P_CARVE_TAN] = math.tan(0.5 * self.carve_cone)
         v[P_CLEAR_RANGE] = self.clear_range
         v[P_W_OBLIQUE] = self.w_oblique
+        v[P_FACE_COS2] = math.cos(2.0 * self.face_angle)
+        v[P_W_FACE] = self.w_face if self.face_angle > 0 else 0.0  # 0: the facing search is skipped
         return v
 
     def arrays(self, mode: int = MODE_SONAR) -> ModelArrays:
