@@ -89,23 +89,28 @@ def test_imu_yaw_sums_the_z_rate_while_the_gait_runs(clean):
         crawler.close()
 
 
-def test_a_move_returns_once_the_yaw_sum_has_settled_so_a_scan_cannot_freeze_it(clean):
-    """Crawler.move waits IMU_YAW_SETTLE_MS of the robot's clock past the MOVE's reply (Crawler.settle_yaw): the
-    firmware's ping loop does not run the sum's sampler, and a scan sent during the settling left the sum with
-    its last sampled rate held to the settling's end. With the z rate held at 10 °/s through the gait and its
-    settling and set to 0 (and a scan run) the moment the MOVE returns, the sum is the whole gait and settling's
-    10 °/s: it had ended."""
+def test_a_scan_in_the_yaw_sums_settling_does_not_freeze_it(clean):
+    """The SDK scans as soon as a MOVE replies, inside the yaw sum's IMU_YAW_SETTLE_MS of settling; the firmware
+    samples the z rate through the scan's ping gaps, so the sum sees the body stop. With the z rate held at 10 °/s
+    through the gait and set to 0 the moment the MOVE returns, the sum is the gait's 10 °/s and at most part of the
+    settling's (the reply's way to the host). Before the fix the ping loop did not sample, and the sum held the
+    gait's last rate over the whole settling."""
     twin = clean
-    crawler = Crawler.connect(twin.url, password=twin.password, timeout=10)
+    crawler = Crawler.connect(twin.url, password=twin.password, timeout=10, settle_yaw=False)  # the firmware alone
     try:
-        assert crawler.settle_yaw
         twin.world.hold_imu(0, 0, 16384, 0, 0, 1310, 0)
+        start_s = twin.rig.time_us() * 1e-6
         result = crawler.walk("forward")
-        twin.world.hold_imu(0, 0, 16384, 0, 0, 0, 0)  # the body at rest at once: the sum must not see it
+        twin.world.hold_imu(0, 0, 16384, 0, 0, 0, 0)  # the body at rest at once
+        turning_s = twin.rig.time_us() * 1e-6 - start_s  # the 10 °/s lasted at most this long (simulated time)
         crawler.scan(readings=2)
-        expected = div_round(1310 * 100, 131) * (result.duration + SETTLE_S)  # 0.01 deg
+        settled(twin)
+        rate = div_round(1310 * 100, 131)  # 0.01 deg/s
         got = crawler.imu().raw["yaw_cdeg"]
-        assert abs(got - expected) <= 0.01 * abs(expected) + 2, (got, expected)
+        frozen = rate * (result.duration + SETTLE_S)  # the sum that held the gait's rate to the settling's end
+        # (the bound tells the two apart when the host set the rate within the settling, as it does but on a
+        # host too slow to answer a reply in 300 ms of simulated time)
+        assert rate * result.duration - 2 <= got <= rate * (turning_s + 0.02), (got, frozen, turning_s, result)
     finally:
         crawler.close()
 

@@ -92,11 +92,15 @@ def test_the_physical_twins_gyro_at_rest_is_the_parts_offset_and_white_noise(fre
 # so a pass is reported too; the fix is to bound the test by the burst's sampling (or spread the error over the
 # gait, docs/twin.md), then drop this mark.
 @pytest.mark.xfail(strict=False, reason="the twin's end-of-motion heading burst vs the firmware's 10 ms sampling")
-def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_twin):
+@pytest.mark.parametrize("then", ["settle", "scan"])
+def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_twin, then):
     """Same seed, same gyro: the firmware's sum of the rig's z rate over a MOVE and its settling (the twin) is
     what SimCrawler's gyro (physics.Gyro.measure) makes of the same true turn and duration: the turn through the
     scale error plus the offset over the gait, within the 10 ms sampling of the segments, the offset's wander
-    and the part's noise; and GyroZero's rest reads take the offset off to the scaled true turn."""
+    and the part's noise; and GyroZero's rest reads take the offset off to the scaled true turn. then="scan":
+    the SDK does not wait for the sum's settling (settle_yaw=False) and scans at once after the MOVE's reply, so the
+    scan's pings fall in the settling (the firmware keeps sampling through the ping gaps; it once held the gait's
+    last rate there)."""
     from isas_crawler import kinematics, limits
     from isas_crawler.motion_model import GYRO_REST_READS, GyroZero
     from isas_crawler.physics import GyroErrors
@@ -104,7 +108,7 @@ def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_tw
     simulated = sim.SimCrawler(sim.load_scene(sim.default_scene_path()), seed=8)
     gyro = simulated.gyro
     assert abs(gyro.offset) > np.radians(0.3)  # this seed's part is well off zero: the sum must show it
-    crawler = Crawler.connect(twin.url, password="arduino", timeout=30)
+    crawler = Crawler.connect(twin.url, password="arduino", timeout=30, settle_yaw=then == "settle")
     rows = []
     try:
         settled(twin)  # the start-up's servo moves (to their centres) are over before the first rest reads
@@ -115,6 +119,8 @@ def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_tw
                 zero.rest(crawler.imu())
             before = twin.world.true_pose[2]
             result = crawler.walk(name)
+            if then == "scan":
+                crawler.scan(readings=10)
             true_turn = float(kinematics.wrap(twin.world.wait_rest()[2] - before))
             settled(twin)
             summed = crawler.imu().turn

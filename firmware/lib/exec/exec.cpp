@@ -41,6 +41,12 @@ static uint8_t run_us(const Command *c, Reply *r) {
   int16_t mm[SONAR_MAX_READINGS];
   uint8_t n = (uint8_t)c->arg[1];
   for (uint8_t i = 0; i < n; i++) {
+    // NOTE: the ping gaps keep the last MOVE's yaw sum sampling: a US sent right after a MOVE's reply falls in the
+    // sum's settling, and a sum left unsampled there would hold its last rate (the gait's end wobble) to its end.
+    while (!sonar_ready()) {
+      hal_wdt_pet();
+      imu_yaw_poll(hal_millis());
+    }
     mm[i] = sonar_ping((uint8_t)c->arg[0]);
     if (mm[i] == SONAR_STUCK) return ERR_ECHO_STUCK;
   }

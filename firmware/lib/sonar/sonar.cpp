@@ -19,9 +19,8 @@ uint16_t sonar_ticks_to_mm(uint16_t ticks) {
   return (uint16_t)(((uint32_t)ticks * MM_PER_TICK_Q16 + 32768UL) >> 16);
 }
 
-static void wait_gap(void) {
-  if (!pinged) return;
-  while ((uint16_t)((uint16_t)hal_millis() - last_ping_ms) < SONAR_PING_GAP_MS) hal_wdt_pet();
+bool sonar_ready(void) {
+  return !pinged || (uint16_t)((uint16_t)hal_millis() - last_ping_ms) >= SONAR_PING_GAP_MS;
 }
 
 // Waits for the armed edge for at most span ticks after start.
@@ -33,7 +32,7 @@ static bool wait_edge(uint16_t start, uint16_t span, uint16_t *at) {
 }
 
 int16_t sonar_ping(uint8_t sensor) {
-  wait_gap();
+  while (!sonar_ready()) hal_wdt_pet();
   mux_enable(sensor);
   hal_delay_us(SONAR_MUX_SETTLE_US);
   int16_t result = SONAR_NO_ECHO;

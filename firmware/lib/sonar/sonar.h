@@ -7,4 +7,5 @@
 
 int16_t sonar_ping(uint8_t sensor);             // mm, SONAR_NO_ECHO or SONAR_STUCK; waits out the ping gap
 uint16_t sonar_ticks_to_mm(uint16_t ticks);     // echo width in Timer1 ticks -> distance in mm
+bool sonar_ready(void);                         // the ping gap since the last ping has passed
 void sonar_reset(void);                         // forget the last ping time (start-up)

@@ -219,10 +219,10 @@ class Crawler(BaseCrawler):
     """A crawler behind a transport (REST or serial); see Crawler.connect.
 
     settle_yaw (default on): a MOVE returns only once the firmware's sum of the z rate (IMU yaw_cdeg) has ended,
-    IMU_YAW_SETTLE_MS of the robot's own clock (STATUS up_ms) past the MOVE's reply. The firmware's ping loop
-    does not run the sum's sampler, so a scan sent at once froze it, and the sum then took its last sampled rate
-    for the rest of the settling: a twin's turn was off by up to 1.1° when that sample caught the motion's end
-    (docs/twin.md)."""
+    IMU_YAW_SETTLE_MS of the robot's own clock (STATUS up_ms) past the MOVE's reply, so an `imu()` right after a
+    move reads the move's whole turn. (It was brought in when the firmware's ping loop did not run the sum's
+    sampler and a scan sent at once froze the sum; the firmware now samples through a scan's ping gaps, tested
+    with settle_yaw=False in tests/hil, docs/twin.md.)"""
 
     def __init__(self, transport, settle_yaw=True, **kw):
         super().__init__(**kw)

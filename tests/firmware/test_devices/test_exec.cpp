@@ -126,6 +126,29 @@ TEST_F(Exec, ImuYawIsTheTurnOfTheLastMove) {
   EXPECT_NE(j.find(want), std::string::npos) << j;
 }
 
+TEST_F(Exec, ImuYawKeepsSamplingThroughAUsInItsSettling) {
+  twi_host.regs[0x47] = 0x05;  // gz = 1310: 10 deg/s while the gait runs
+  twi_host.regs[0x48] = 0x1E;
+  type("MOVE,-60,0,0,0,100,1\n");
+  frames(190);                 // the gait's 3.8 s: the reply is out, the sum settles for IMU_YAW_SETTLE_MS
+  ASSERT_EQ(usb_out, "{\"move\":1,\"done\":1,\"ms\":3800}\n");
+  twi_host.regs[0x47] = 0;     // the body is still from here on
+  twi_host.regs[0x48] = 0;
+  hal_host.sonar[0].width_us = 2403;
+  // a scan right after the reply: its ping gaps (SONAR_PING_GAP_MS each) outlast the settling
+  static_assert(9 * SONAR_PING_GAP_MS > IMU_YAW_SETTLE_MS, "the US below must span the settling");
+  ASSERT_EQ(call(ORIGIN_USB, "US,0,10").status, 200);
+  frames(1);                   // the main loop between the two commands closes the sum
+  std::string j = call(ORIGIN_USB, "IMU").json;
+  size_t at = j.find("\"yaw_cdeg\":");
+  ASSERT_NE(at, std::string::npos) << j;
+  int yaw = std::stoi(j.substr(at + 11));
+  // the gait's 3.8 s at 10 deg/s, and at most a sampling period or two of it held past its end; unsampled, the
+  // sum would hold the 10 deg/s over the whole settling (+IMU_YAW_SETTLE_MS cdeg)
+  EXPECT_GE(yaw, 3800);
+  EXPECT_LE(yaw, 3800 + 2 * IMU_YAW_PERIOD_MS + 20) << j;
+}
+
 TEST_F(Exec, ServoSetThenRamps) {
   EXPECT_EQ(call(ORIGIN_USB, "SERVO,2,1600").json, "{\"servo\":2,\"us\":1600}");
   EXPECT_EQ(call(ORIGIN_USB, "SERVO,2").json, "{\"servo\":2,\"us\":1500}");  // not there yet
