@@ -70,8 +70,11 @@ static uint16_t crc_;
 // NOTE: out of line: the load and store of crc_ once, not in put and get each.
 static __attribute__((noinline)) void crc_add(uint8_t b) { crc_ = bridge_crc_update(crc_, b); }
 
+// NOTE: the idle hook before each byte: a packet of a few hundred bytes (a REST reply) takes ~10 ms at 250 kbaud, a
+// whole period of the yaw sum's sampler, which the hook runs (exec_poll; the sum holds its last rate while unsampled).
 static void put(uint8_t b) {
   crc_add(b);
+  idle();
   hal_uart_put(b);
 }
 

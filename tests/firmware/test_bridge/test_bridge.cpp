@@ -226,3 +226,22 @@ TEST_F(Link, SocketCommandsOnTheWire) {
   EXPECT_EQ(bridge_connected((uint8_t)id), 0);
   EXPECT_EQ(bridge.clients[id].from_sketch, "hello");
 }
+
+static int idle_calls;
+static void count_idle(void) { idle_calls++; }
+
+TEST_F(Link, SendingAPacketRunsTheIdleHookPerByte) {
+  // a long packet (a REST reply: ~250 B, 10 ms at 250 kbaud) must not keep the background (the yaw sum's sampler,
+  // the gait) from running: the idle hook runs before every byte sent, not only while a reply is awaited
+  start();
+  ASSERT_TRUE(bridge_listen(BRIDGE_PORT));
+  int id = bridge.connect("x\r\n");
+  ASSERT_EQ(bridge_accept(), id);
+  std::string body(200, 'a');
+  idle_calls = 0;
+  bridge_set_idle(count_idle);
+  ASSERT_TRUE(bridge_write((uint8_t)id, body.c_str(), (uint16_t)body.size()));
+  bridge_set_idle(nullptr);
+  EXPECT_GE(idle_calls, 200 + 6);  // payload, header and CRC bytes of the packet
+  EXPECT_EQ(bridge.clients[id].from_sketch, body);
+}
