@@ -85,13 +85,6 @@ def test_the_physical_twins_gyro_at_rest_is_the_parts_offset_and_white_noise(fre
     assert 0.6 * sigma < reads.std() < 1.5 * sigma, np.degrees(reads.std())
 
 
-# KNOWN DEFECT (session 8, open in issue 13): the bound below (0.15° + 2 %) does not cover how the twin plays a
-# movement's random heading error: one burst after the servos rest, as short as GYRO_SEGMENT_MIN_S (two of the
-# firmware's 10 ms samples) when a poll comes late, whose sampled sum can be off by part of the burst. The fresh
-# clone's make test saw 0.55° on a 14° turn on main's ELF, and 0.2-0.8° on 2 of 3 runs of another ELF. Not strict,
-# so a pass is reported too; the fix is to bound the test by the burst's sampling (or spread the error over the
-# gait, docs/twin.md), then drop this mark.
-@pytest.mark.xfail(strict=False, reason="the twin's end-of-motion heading burst vs the firmware's 10 ms sampling")
 @pytest.mark.parametrize("then", ["settle", "scan"])
 def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_twin, then):
     """Same seed, same gyro: the firmware's sum of the rig's z rate over a MOVE and its settling (the twin) is
@@ -128,6 +121,13 @@ def test_the_firmwares_yaw_sum_in_the_twin_is_simcrawlers_measured_turn(fresh_tw
             expected = true_turn * (1 + gyro.scale) + gyro.offset * span  # SimCrawler's sum, without the wander
             corrected = zero.correct(summed, result.duration)
             rows.append((name, np.degrees([true_turn, summed, expected, corrected])))
+            # the firmware holds each 10 ms sample of the rate (IMU_YAW_PERIOD_MS) to the next: against the twin's
+            # z rate, one constant segment a world poll (the gait turns at up to ~60 °/s), a sample a few ms late
+            # (the firmware busy answering a command: 13-14 ms apart) at a segment's edge is off by that rate times
+            # the delay, ≤ 0.25°; 0.15° + 2 % of the turn holds it for a turn (0.43° at 14°), and a forward step's
+            # rates are small. (Session 8's 0.2-0.8° misses were the sampler's 20-24 ms stalls while the firmware
+            # sent a command's reply, against segments that overlapped and a heading error played as a burst
+            # after the servos rested: docs/twin.md.)
             assert abs(summed - expected) < np.radians(0.15) + 0.02 * abs(true_turn), rows
             # what GyroZero's mean of zero.n reads leaves of the offset, at 4 sigma, over the summed span
             left = 4 * GyroErrors().sample_sigma / np.sqrt(zero.n) * span

@@ -252,3 +252,42 @@ def test_a_motion_is_matched_to_its_profile_and_count():
             got, k = nearest_profile(cal, n * np.asarray(profile.mean) * 1.1)  # a biased step still matches
             assert got is profile and k == n, (name, n)
     assert nearest_profile(cal, (0.004, 0.0, 0.0))[1] == 0  # a start-up nudge is not a movement
+
+
+@pytest.mark.parametrize("name", ["turn_left", "forward"])
+def test_a_moves_heading_error_drawn_at_its_line_plays_on_the_gyro_while_it_walks(scene, name):
+    """A MOVE line seen on its way to the sketch (World.plan_move, the REST front's before_command) has its walking
+    errors drawn at once, from the same stream as SimCrawler's: the pose takes them at the motion's end (the same
+    end pose), while the gyro plays their rotation as the body walks (in proportion to the path), not in one burst
+    after the servos rest; what the gyro plays adds up to the body's whole turn."""
+    cal = calibration.default_calibration()
+    move = cal.profiles[name].move
+    for seed in range(4):
+        simulated = sim.SimCrawler(scene, seed=seed)
+        simulated.walk(name)
+        world = World(scene, rig=None, seed=seed, physics=Physics())
+        us = gait.rest_us(cal)
+        world.consume(pulses_of([(0.02 * i, us) for i in range(4)]))  # at rest: the pulses are known
+        assert world.servos_resting
+        plan = world.plan_move("MOVE," + ",".join(str(v) for v in move) + "\r\n")
+        assert plan is not None and world.plan_move("STATUS\r\n") is None
+        frames = gait.commanded_trace(move, us, cal, t0=0.1)
+        half = len(frames) // 2
+        gyro = body = 0.0
+        world.consume(pulses_of(frames[:half])[:-4])
+        gyro, body = gyro + world.gyro_turn, body + world.turned
+        world.consume(pulses_of(frames[half:]))
+        gyro, body = gyro + world.gyro_turn, body + world.turned
+        assert gyro - body == pytest.approx(float(plan["error"][2]), abs=1e-9)  # all of it while walking
+        world.consume(pulses_of([(frames[-1][0] + 0.04 + 0.02 * i, frames[-1][1]) for i in range(2)]))
+        error = world.end_motion()
+        assert error is plan["error"] and abs(world.gyro_turn) < 1e-9  # nothing left to play at rest
+        d = np.array(world.true_pose) - simulated.true_pose
+        assert np.hypot(*d[:2]) < 2e-4 and abs(d[2]) < 1e-9, (seed, d)
+        assert gyro == pytest.approx(body + world.turned, abs=1e-9)  # the gyro's rotation is the body's whole turn
+    # a line the world did not see: the motion's end draws its errors, and the gyro plays them there
+    world = World(scene, rig=None, seed=0, physics=Physics())
+    world.consume(pulses_of(gait.commanded_trace(move, gait.rest_us(cal), cal)))
+    world.consume(pulses_of([(10.0 + 0.02 * i, frames[-1][1]) for i in range(4)]))
+    error = world.end_motion()
+    assert error is not None and world.gyro_turn == pytest.approx(world.turned)

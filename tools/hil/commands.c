@@ -356,12 +356,14 @@ static run_t c_gyro(int argc, char **argv, out_t *o)
 		mpu_gyro_clear();
 		return reply(o, "ok gyro clear");
 	}
+	if (argc == 4 && strcmp(argv[3], "queue"))
+		return syntax(o);
 	long long gz, us;
 	if (p_long(argv[1], -32768, 32767, &gz))
 		return range(o, "gyro rate -32768..32767");
 	if (p_long(argv[2], 1, 10000000, &us))
 		return range(o, "gyro duration 1..10000000 us");
-	if (mpu_gyro_push((int16_t)gz, (uint32_t)us))
+	if (mpu_gyro_push((int16_t)gz, (uint32_t)us, argc == 4))
 		return range(o, "gyro queue full (64 segments playing)");
 	mpu_gyro_report(o->buf, o->n);
 	return RUN_ON;
@@ -592,7 +594,7 @@ static const command_t commands[] = {
 	{"sonar", 0, 0, NULL, "sonar", sonar_report},
 	{"mux", 0, 0, NULL, "mux", sonar_mux_report},
 	{"imu", 0, 7, c_imu, "imu [AX AY AZ GX GY GZ TEMP]", mpu_report},
-	{"gyro", 0, 2, c_gyro, "gyro [GZ US | clear]", mpu_gyro_report},
+	{"gyro", 0, 3, c_gyro, "gyro [GZ US [queue] | clear]", mpu_gyro_report},
 	{"gyro_errors", 0, 3, c_gyro_errors, "gyro_errors [ZRO_MLSB SIGMA_MLSB [SEED]]", mpu_gyro_errors_report},
 	{"fault", 0, 2, c_fault, "fault [NAME on|off]", fault_report},
 	{"servo", 0, 3, c_servo, "servo [trace [since T]]", servo_report},

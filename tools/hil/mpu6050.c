@@ -4,7 +4,9 @@
  * The gyro's z rate can also carry (rate, duration) segments that play from the moment they are pushed, in
  * simulated time, and add up where they overlap (mpu_gyro_push): the twin's world knows a body rotation only after
  * the servo frames that made it, so it hands each rotation over as a segment whose rate times duration is that
- * rotation, and the firmware's sum of the rate sees all of it, late by the push only.
+ * rotation, and the firmware's sum of the rate sees all of it, late by the push only. A segment pushed to the queue
+ * (mpu_gyro_push's queue) starts when the last one playing ends instead: the world's segments, one a poll, then
+ * follow each other as the body's rate did, with no overlap (twice the rate) or hole between them.
  * The part's own errors on the z rate (mpu_gyro_errors): a zero-rate offset and white rate noise drawn per sample
  * of the part's 8 kHz gyro output (DLPF_CFG 0, the reset value), from a counter-based generator of the sample's
  * index and a seed, so a read sees the noise of the sample it latches, the same however often it is read. */
@@ -52,7 +54,7 @@ static void put_be16(uint8_t *b, int16_t v)
 }
 
 #define GYRO_SEGMENTS 64
-static struct { int16_t gz; uint64_t end_us; } gq[GYRO_SEGMENTS];
+static struct { int16_t gz; uint64_t start_us, end_us; } gq[GYRO_SEGMENTS];
 static unsigned gq_len;
 static uint32_t gq_pushed;
 static int64_t gq_pushed_lsb_us;   /* sum of rate x duration over the segments pushed (LSB us) */
@@ -97,21 +99,27 @@ static int16_t gyro_z_at(uint64_t now)
 	for (unsigned i = 0; i < gq_len; i++) {
 		if (gq[i].end_us <= now)
 			continue;                  /* played out */
-		z += gq[i].gz;
+		if (gq[i].start_us <= now)
+			z += gq[i].gz;             /* a queued one may not have started yet */
 		gq[n++] = gq[i];
 	}
 	gq_len = n;
 	return (int16_t)(z > 32767 ? 32767 : z < -32768 ? -32768 : z);
 }
 
-int mpu_gyro_push(int16_t gz, uint32_t duration_us)
+int mpu_gyro_push(int16_t gz, uint32_t duration_us, int queue)
 {
 	uint64_t now = clock_us();
 	gyro_z_at(now);                /* drop what has played */
 	if (gq_len == GYRO_SEGMENTS)
 		return -1;
+	uint64_t start = now;
+	for (unsigned i = 0; queue && i < gq_len; i++)
+		if (gq[i].end_us > start)
+			start = gq[i].end_us;  /* after the last one playing */
 	gq[gq_len].gz = gz;
-	gq[gq_len].end_us = now + duration_us;
+	gq[gq_len].start_us = start;
+	gq[gq_len].end_us = start + duration_us;
 	gq_len++;
 	gq_pushed++;
 	gq_pushed_lsb_us += (int64_t)gz * duration_us;

@@ -97,7 +97,7 @@ void mpu_init(avr_t *avr);
 void mpu_reset(void);
 void mpu_set_raw(const int16_t v[7]);
 void mpu_report(char *buf, size_t n);
-int mpu_gyro_push(int16_t gz, uint32_t duration_us);   /* 0 ok, -1 queue full */
+int mpu_gyro_push(int16_t gz, uint32_t duration_us, int queue);  /* 0 ok, -1 queue full; queue: after the last */
 void mpu_gyro_clear(void);
 void mpu_gyro_report(char *buf, size_t n);
 /* the part's own z-rate errors: zero-rate offset and white noise sigma per sample (1/1000 LSB), the noise's seed */

@@ -355,6 +355,29 @@ class Imu(unittest.TestCase):
                 r.command("gyro 1 1000000").line
             self.assertTrue(r.request("gyro 1 1000000").startswith("err range gyro queue full"))
 
+    def test_queued_gyro_segments_play_one_after_another(self):
+        """`gyro GZ US queue` starts when the last segment playing ends (now, if none plays): the world's segments,
+        one a poll, follow each other as the body's rate did, never overlapping (twice the rate) nor leaving holes."""
+        with start("probe") as r:
+            r.port.line()
+            r.command("imu 0 0 16384 0 0 3 0").line
+            r.ask("i")                                     # wakes the part
+            gz = lambda: r.ask("i").split("data=")[1][24:28]
+            f = r.command("gyro 1000 300000 queue").values
+            self.assertEqual((f["playing"], f["gz_now"]), ("1", "1003"))  # none playing: from now
+            end1 = int(f["until_us"])
+            f = r.command("gyro -2 600000 queue").values
+            self.assertEqual(f["gz_now"], "1003")          # not yet: after the first
+            self.assertEqual(int(f["until_us"]), end1 + 600000)
+            self.assertEqual(f["pushed_lsb_us"], str(1000 * 300000 - 2 * 600000))
+            while int(r.command("time").values["t_us"]) <= end1:
+                time.sleep(0.01)
+            self.assertEqual(gz(), "0001")                 # the second plays: 3 - 2
+            while int(r.command("time").values["t_us"]) <= end1 + 600000:
+                time.sleep(0.01)
+            self.assertEqual(gz(), "0003")
+            self.assertTrue(r.request("gyro 1 2 later").startswith("err syntax"))
+
     def test_gyro_errors_offset_and_white_noise_per_sample(self):
         """`gyro_errors ZRO SIGMA SEED` (1/1000 LSB): the part's zero-rate offset on every sample of the z rate, and
         white noise of SIGMA per 125 us sample (8 kHz, DLPF_CFG 0), seeded; the other registers keep their value."""

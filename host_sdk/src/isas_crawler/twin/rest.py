@@ -253,8 +253,9 @@ class _Handler(BaseHTTPRequestHandler):
 class RestFront:
     """HTTP server on 127.0.0.1 in front of the bridge listener at 127.0.0.1:bridge_port.
 
-    bridge_port: a port number, or a callable giving the port the bridge listens on now. before_call: run before
-    each line goes to the sketch (the Twin brings its world up to date there); its errors are logged, not raised.
+    bridge_port: a port number, or a callable giving the port the bridge listens on now. before_call(line): run
+    before each line goes to the sketch (the Twin brings its world up to date there and draws a MOVE's walking
+    errors); its errors are logged, not raised.
     config: a RestConfig, or a callable giving the one in force now (read per request). data_port: the bridge's
     JSON server for /data and /mailbox (a number or a callable; None: those paths answer 500).
     """
@@ -384,7 +385,7 @@ class RestFront:
         self.calls += 1
         if self.before_call is not None:
             try:
-                self.before_call()
+                self.before_call(line)
             except Exception as exc:             # NOTE: the request still goes through; the world logs its own
                 log.warning("before_call failed: %r", exc)
         timeout = (config or self.config).socket_timeout

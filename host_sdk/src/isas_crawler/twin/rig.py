@@ -318,9 +318,10 @@ class Rig:
     def imu_state(self):
         return self.command("imu").values
 
-    def push_gyro(self, gz, duration_us):
-        """Play a z rate (raw LSB) for duration_us of simulated time from now, on top of what plays (rig.md)."""
-        return self.command(f"gyro {int(gz)} {int(duration_us)}").values
+    def push_gyro(self, gz, duration_us, queue=False):
+        """Play a z rate (raw LSB) for duration_us of simulated time from now, on top of what plays; queue: from
+        the end of the last segment playing instead (rig.md)."""
+        return self.command(f"gyro {int(gz)} {int(duration_us)}" + (" queue" if queue else "")).values
 
     def clear_gyro(self):
         self.command("gyro clear")

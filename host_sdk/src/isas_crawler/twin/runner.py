@@ -149,7 +149,7 @@ class Twin:
             fd, port_map=port_map, bind_timeout=1.0, any_port_fallback=True, json_port=self.json_port))
         self.shell.start()
         self.rest = RestFront(self._listening_port, self.yun.rest_config, port=self.port,
-                              before_call=self.world.step, data_port=self.json_port).start()
+                              before_call=self.world.before_command, data_port=self.json_port).start()
         self.mcu = McuService(self.yun.socket_path, {
             "flash": self._tool_flash, "merge": self._tool_merge,
             "kill-bridge": self._tool_kill_bridge, "reset": self._tool_reset}).start()

@@ -6,15 +6,22 @@ true pose, plus seeded random-walk noise drawn per frame, so a seed gives the sa
 Whenever the pose changes, the four ranges for it (the SDK's cone casting, sim.cast_cone) go to the rig. Pulses
 flagged unpowered (fault servo_unpowered) move no leg. The physical world (physics.Physics, the default; see
 World) instead queues each ping's echo in the rig from the HC-SR04 acoustics and walks with SimCrawler's walking
-errors: the surface's bias frame by frame, and once a motion ends (the servos at rest) the random part of
-walking.Walker.movement for each of its movements, as SimCrawler draws it.
+errors: the surface's bias frame by frame, and the random part of walking.Walker.movement for each of a motion's
+movements, as SimCrawler draws it: drawn when the MOVE line passes the REST front (plan_move; the commanded trace
+gives its nominal step), so the gyro plays its heading error spread over the motion's frames, as a real gyro sees
+it, and applied to the pose once the motion ends (the servos at rest), walls stopping the body. A motion whose line
+the world did not see (another port, a SERVO command) gets its errors drawn at its end, and the gyro plays their
+rotation there, in one burst.
 The IMU sees what a level body would: gravity on +z, and on the gyro's z axis the body's rotation. The world
 knows a rotation only once it has consumed the frames that made it, a poll after the fact, so it hands each poll's
 rotation to the rig as a segment of z rate (rig `gyro GZ US`) that lasts as long as those frames did and whose
 rate times duration is that rotation (through the gyro's scale error, rounding carried over to the next segment;
-in the ideal world plus a random walk of noise, GYRO_NOISE): the rig
-plays each from the moment it arrives, in simulated time, adding up those that overlap, and the firmware's sum
-over a MOVE and its settling sees the whole turn, a poll late. The world polls every POLL_SIM_S of simulated time
+in the ideal world plus a random walk of noise, GYRO_NOISE): the rig queues them (`gyro GZ US queue`), each
+playing from the end of the one before (or from its arrival, in simulated time), so the z rate follows the body's
+rate a poll late with no overlap (twice the rate) or hole between polls, and the firmware's sum over a MOVE and
+its settling sees the whole turn, a poll late. (Played from their arrival and added up where they overlapped, the
+polls' jitter made the rate a comb of 0, 56 and 112 °/s steps in a turn; the firmware's 10 ms samples, stretched
+to 13-24 ms while it answered a command, then missed or doubled part of a step: 0.2-0.7° of a turn.) The world polls every POLL_SIM_S of simulated time
 (poll_period), so the lag stays under the firmware's 300 ms of settling however fast the twin runs.
 The part's own errors on the z rate, its zero-rate offset (walking on with simulated time) and its white noise
 per sample, are the physical world's gyro (physics.Gyro, SimCrawler's too): the world hands offset and noise to
@@ -52,6 +59,10 @@ GYRO_LAG_S = 0.15
 # firmware's sum on a quarter of the demo's motions.
 LEASE_S = 0.08
 GYRO_SEGMENT_MIN_S = 2 * limits.IMU_YAW_PERIOD_MS / 1000
+# A MOVE's walking errors drawn at its line (World.plan_move) are the next motion's if it starts within this long
+# (simulated time) of the line: a line the firmware refused moves no servo, and its plan must not go to a later one.
+# (The first MOVE after a twin's start was seen to move its servos 2.5 s after its line.)
+PLAN_WAIT_S = 10.0
 # A servo does not follow pulse changes inside its dead band (hobby servos: 1-8 µs); the firmware's edges jitter by
 # ±1 µs, which must not walk the crawler.
 SERVO_DEADBAND_US = 2
@@ -110,6 +121,11 @@ def imu_raw(yaw_rate=0.0, temp_c=IMU_TEMP_C):
 # dead band for one frame; a poll that finds no new frame at all (a busy host) says nothing.
 MOTION_REST_S = 0.06
 PROFILE_RAD_M = 0.1  # m per rad: how a motion's heading change weighs against its translation (nearest_profile)
+
+
+def step_path(step) -> float:
+    """How far a nominal body step (dx, dy, dθ) walks, with headings weighed PROFILE_RAD_M metres per rad."""
+    return abs(float(step[0])) + abs(float(step[1])) + PROFILE_RAD_M * abs(float(step[2]))
 
 
 def nearest_profile(calibration, nominal):
@@ -217,7 +233,12 @@ class World:
         self._gyro_now_us = None               # simulated time the gyro's offset has walked to
         self._gyro_rng = np.random.default_rng([int(seed), motion_model.GYRO_STREAM] if seed is not None else None)
         self._gyro_residual = 0.0              # LSB·s left over by the segments' rounding
+        self._gyro_until_s = 0.0               # simulated time the rig's queued segments play until
         self.turned = 0.0                      # rad: the true rotation of the last consume()
+        self.gyro_turn = 0.0                   # rad: the rotation the gyro plays for it (a plan's share included)
+        self._plan = None                      # the next MOVE's walking errors, drawn at its line (plan_move)
+        self._motion_plan = None               # the plan of the motion walking now
+        self._unplayed = 0.0                   # rad: the heading error of the motion that ended, not yet played
         self.turn_span_s = 0.0                 # its frames' simulated duration
         self.turn_end_s = 0.0                  # the simulated time of its last frame
         self._lock = threading.RLock()
@@ -279,7 +300,7 @@ class World:
     # --- motion from servo pulses
     def consume(self, pulses):
         """Move the true pose by decoded pulses (in any order, later than those before); the body step."""
-        self.turned, self.turn_span_s = 0.0, 0.0
+        self.turned, self.turn_span_s, self.gyro_turn = 0.0, 0.0, 0.0
         self.servos_moved = False
         frames = self._builder.add(pulses)
         if self._last_frame is not None:
@@ -289,9 +310,11 @@ class World:
         self._last_frame = frames[-1]
         if len(frames) < 2:
             return (0.0, 0.0, 0.0)
+        first_change = None
         for a, b in zip(frames, frames[1:]):
             if b[1] != a[1]:
                 self.servos_moved, self._change_t = True, b[0]
+                first_change = a[0] if first_change is None else first_change
         self.servos_resting = frames[-1][0] - self._change_t >= MOTION_REST_S - 1e-9
         steps = kinematics.gait_increments(frames, self.calibration)
         dx, dy, dth = kinematics.compose_steps(steps)
@@ -303,6 +326,7 @@ class World:
         with self._lock:
             if self.walker is not None and self._motion is None and self.servos_moved:
                 self._motion = (self._pose.copy(), np.zeros(3))
+                self._attach_plan(first_change)
             for step in steps:  # frame by frame: the same draws however the polls batched the frames
                 if self.walker is not None:  # the physical world: the surface's bias per frame; the rest at the end
                     noisy = self.walker.bias.apply(step)
@@ -316,7 +340,73 @@ class World:
                 self.contacts += hit
                 self.turned += float(noisy[2])  # a wall stops the translation only: the body turns in full
             self.route.append(self.true_pose)
+            self.gyro_turn = self.turned + self._plan_share(steps)
         return (dx, dy, dth)
+
+    # --- a MOVE's walking errors, drawn at its line (physical world)
+    def plan_move(self, line):
+        """Draw the walking errors of the MOVE in `line` (a request line on its way to the sketch) now, before the
+        servos move: its nominal step from the commanded trace (gait.commanded_trace from the servos' pulses now)
+        and its path, so that the gyro can play the errors' rotation as the body walks (_plan_share)
+        while the pose takes them at its end (end_motion), as SimCrawler's walk does. None: not a MOVE, the
+        ideal world, or the servos not at rest."""
+        if self.walker is None or self.motion_noise == (0.0, 0.0):
+            return None
+        from ..gait import commanded_trace
+        from ..protocol import parse_line
+        try:
+            cmd = parse_line(line)
+        except Exception:  # NOTE: the firmware answers a bad line; the world has nothing to plan
+            return None
+        if cmd is None or cmd.word != "MOVE":
+            return None
+        with self._lock:
+            if self._motion is not None or not self.servos_resting or None in self._builder.widths:
+                return None
+            frames = commanded_trace(cmd.args, list(self._builder.widths), self.calibration)
+            steps = kinematics.gait_increments(frames, self.calibration)
+            nominal = np.array(kinematics.compose_steps(steps))
+            drawn = self._draw_errors(nominal)
+            if drawn is None:
+                return None
+            path = sum(step_path(step) for step in steps)
+            self._plan = dict(error=drawn[0], n=drawn[1], path=path, walked=0.0, played=0.0,
+                              made_s=self._gyro_now_us * 1e-6 if self._gyro_now_us else 0.0)
+            return self._plan
+
+    def _attach_plan(self, t0):
+        """A motion starts at frame time t0: the plan of the MOVE line before it (within PLAN_WAIT_S) is its."""
+        plan, self._plan = self._plan, None
+        fresh = plan is not None and t0 is not None and t0 - plan["made_s"] <= PLAN_WAIT_S
+        self._motion_plan = plan if fresh else None
+
+    def _plan_share(self, steps):
+        """The rotation (rad) of the walking motion's planned heading error the gyro plays with its nominal body
+        steps `steps` (kinematics.gait_increments of a poll's frames): the error in proportion to the path walked
+        (step_path) against the commanded trace's, so it grows as the body walks, and is whole at the trace's end."""
+        plan = self._motion_plan
+        if self._motion is None or plan is None:
+            return 0.0
+        plan["walked"] += sum(step_path(step) for step in steps)
+        frac = 1.0 if plan["path"] <= 0 else min(1.0, plan["walked"] / plan["path"])
+        share = float(plan["error"][2]) * (frac - plan["played"])
+        plan["played"] = frac
+        return share
+
+    def _draw_errors(self, nominal):
+        """(error, n) of a motion of nominal step `nominal` (body frame of its start): walking.Walker.movement's
+        random part for each of its n movements, heavy-tailed noise shaped by the covariance of the calibration
+        profile nearest it, and slips; None for less than half a movement (not a gait)."""
+        profile, n = nearest_profile(self.calibration, nominal)
+        if n == 0:
+            return None
+        cov = motion_model.cov_sqrt(profile.cov)
+        each = nominal / n
+        biased = self.walker.bias.apply(each)
+        error = np.zeros(3)
+        for _ in range(n):
+            error += self.walker.movement(each, cov) - biased
+        return error, n
 
     def end_motion(self):
         """The physical world's walking errors of the motion that just ended (the servos came to rest): the
@@ -328,17 +418,22 @@ class World:
             return None
         start, nominal = self._motion
         self._motion = None
+        plan, self._motion_plan = self._motion_plan, None
+        self._unplayed = 0.0
+        played = 0.0 if plan is None else float(plan["error"][2]) * plan["played"]
         if self.motion_noise == (0.0, 0.0) or not np.any(nominal):
+            self.gyro_turn -= played
             return None
-        profile, n = nearest_profile(self.calibration, nominal)
-        if n == 0:
-            return None
-        cov = motion_model.cov_sqrt(profile.cov)
-        each = nominal / n
-        biased = self.walker.bias.apply(each)
-        error = np.zeros(3)
-        for _ in range(n):
-            error += self.walker.movement(each, cov) - biased
+        _, n = nearest_profile(self.calibration, nominal)
+        if plan is not None and plan["n"] == n:
+            error = plan["error"]                # drawn at the MOVE line; the gyro has played `played` of it
+        else:                                    # no line seen, or the motion was not the MOVE's (a STOP)
+            self.gyro_turn -= played
+            played = 0.0
+            drawn = self._draw_errors(nominal)
+            if drawn is None:
+                return None
+            error = drawn[0]
         c, s_ = math.cos(start[2]), math.sin(start[2])
         world = np.array([c * error[0] - s_ * error[1], s_ * error[0] + c * error[1]])
         cc, sc = math.cos(self._pose[2]), math.sin(self._pose[2])
@@ -347,9 +442,22 @@ class World:
             self._pose, hit = self._sim.move_with_contact(self._segments, self._pose, body, self.body_radius)
             self.contacts += hit
             self.turned += float(error[2])
+            self._unplayed = float(error[2]) - played
+            self.gyro_turn += self._unplayed       # what the gyro has not played of it yet
             self.route.append(self.true_pose)
         self.motions += 1
         return error
+
+    def before_command(self, line=None):
+        """Run by the REST front before a request line goes to the sketch: the world brought up to date (step),
+        then a MOVE's walking errors drawn (plan_move)."""
+        moved = self.step()
+        if line is not None:
+            try:
+                self.plan_move(line)
+            except Exception as exc:  # NOTE: the request still goes through; the motion's end draws instead
+                log.warning("plan_move failed: %r", exc)
+        return moved
 
     def step(self, poll=False):
         """Read the pulses since the last call from the rig, move by them, push the new ranges; the body step.
@@ -374,8 +482,10 @@ class World:
             if error is not None:
                 moved = tuple(float(v) for v in error)
                 # a whole movement's heading error (a slip: several degrees) played over one poll's frames would
-                # clip at the part's ±250 °/s: it plays as long as the lag allows, still inside the settling
-                self.turn_span_s = max(self.turn_span_s, GYRO_LAG_S)
+                # clip at the part's ±250 °/s: what is left of it plays as long as the lag allows, inside the
+                # settling (all of it when the world did not see the MOVE's line)
+                if self._unplayed != 0.0:
+                    self.turn_span_s = max(self.turn_span_s, GYRO_LAG_S)
         if self.sonar is None:
             if moved != (0.0, 0.0, 0.0):
                 self.push_ranges()
@@ -388,12 +498,13 @@ class World:
             self._gyro_now_us = trace.now_us
             if not self.imu_held:  # while held, the body's rotation is not the gyro's: nothing is pushed
                 self.push_imu()
-                if self.turn_span_s > 0 and (self.turned != 0.0 or self.gyro_noise > 0):
+                if self.turn_span_s > 0 and (self.gyro_turn != 0.0 or self.gyro_noise > 0):
                     # at rest too: the gyro's noise never rests
-                    self.push_gyro(self.turned, self.turn_span_s, trace.now_us * 1e-6 - self.turn_end_s)
+                    self.push_gyro(self.gyro_turn, self.turn_span_s, trace.now_us * 1e-6 - self.turn_end_s,
+                                   trace.now_us * 1e-6)
         return moved
 
-    def push_gyro(self, turn, span_s, lag_s=0.0):
+    def push_gyro(self, turn, span_s, lag_s=0.0, now_s=None):
         """Give the rig a z-rate segment whose sum is the rotation `turn` (rad) of frames that lasted span_s and
         ended lag_s ago, through the run's gyro scale error (physics.Gyro), plus the ideal world's random walk
         over span_s (gyro_noise; gyro_duration says how long it plays). The part's offset and noise are the rig's
@@ -401,8 +512,12 @@ class World:
         as it would on the part."""
         measured = (turn * (1.0 + self.gyro.scale)
                     + self.gyro_noise * math.sqrt(span_s) * float(self._gyro_rng.standard_normal()))
-        gz, us, self._gyro_residual = gyro_segment(measured, gyro_duration(span_s, lag_s), self._gyro_residual)
-        self.rig.push_gyro(gz, us)
+        # queued: it starts when the segment before ends, so its lag counts from then
+        queued_s = max(0.0, self._gyro_until_s - now_s) if now_s is not None else 0.0
+        gz, us, self._gyro_residual = gyro_segment(measured, gyro_duration(span_s, lag_s + queued_s),
+                                                   self._gyro_residual)
+        reply = self.rig.push_gyro(gz, us, queue=True)
+        self._gyro_until_s = int(reply.get("until_us", 0)) * 1e-6
         return gz, us
 
     def push_imu(self, force=False):
@@ -439,6 +554,7 @@ class World:
         with self._lock:
             self.imu_held = True
             self.rig.clear_gyro()
+            self._gyro_until_s = 0.0
             self.push_gyro_errors(off=True)
             self.rig.set_imu(ax, ay, az, gx, gy, gz, temp)
             self._imu = (ax, ay, az, gx, gy, gz, temp)
