@@ -473,6 +473,17 @@ def test_long_beams_over_grids_of_every_aspect_ratio_match_the_reference(shape):
     R.scan_update(m_r, g.geometry, poses, beams, z, arrays(params), l_r)
     assert np.array_equal(from_tiles(m_k, g.height, g.width), m_r)
     np.testing.assert_allclose(l_k, l_r, rtol=1e-12, atol=1e-12)
+    # the facing walls' likelihood (SensorModel.face_angle) on the same grid, with walls to read directions off
+    for p in range(5):
+        for _ in range(3):
+            a, b = (rng.uniform(-0.45, 0.45, 2) * (w * 0.02, h * 0.02) for _ in range(2))
+            maps[p] = np.maximum(maps[p], _wall_map(g, a, b, 50))
+    params = SensorModel(free_range=2 * diag, face_angle=math.radians(20), w_face=0.7).vector()
+    m_k, m_r, l_k, l_r = to_tiles(maps), maps.copy(), np.zeros(5), np.zeros(5)
+    K.scan_update(m_k, g.geometry, poses, beams, z, arrays(params), l_k)
+    R.scan_update(m_r, g.geometry, poses, beams, z, arrays(params), l_r)
+    assert np.array_equal(from_tiles(m_k, g.height, g.width), m_r)
+    np.testing.assert_allclose(l_k, l_r, rtol=1e-12, atol=1e-12)
 
 
 def test_a_scratch_too_small_for_the_cone_is_refused_not_overrun():
@@ -597,22 +608,23 @@ def test_faces_reads_the_walls_direction_off_the_map_like_the_reference():
     assert not both(wall, 0.3) and not both(wall, -0.5)  # 31° and 45°
     assert both(corner, 0.5)  # the corner cell: an L in the window, no one direction
     assert both(lone, 0.3)
-    # many cells of a few walls at every slant, seen from random sensor positions
+    # many cells of a few walls at every slant, seen from random sensor positions, on a square and an oblong grid
     rng = np.random.default_rng(4)
-    m = np.zeros(g.shape, dtype=np.int8)
-    for _ in range(6):
-        a, b = rng.uniform(-1.3, 1.3, 2), rng.uniform(-1.3, 1.3, 2)
-        m |= _wall_map(g, a, b, int(rng.integers(10, 60)))
-    tiles = to_tiles(m)
-    ii, jj = np.nonzero(m >= q_min)
-    n_true = 0
-    for i, j in zip(ii[::7], jj[::7]):
-        sx, sy = rng.uniform(-1.0, 1.0, 2)
-        dx, dy = g.x0 + (j + 0.5) * g.res - sx, g.y0 + (i + 0.5) * g.res - sy
-        k = K.faces(tiles, g.geometry, int(i), int(j), dx, dy, q_min, cos2)
-        assert k == R.faces(m, int(i), int(j), dx, dy, q_min, cos2)
-        n_true += k
-    assert 0 < n_true < len(ii[::7])
+    for g in (g, GridSpec.from_extent(-1.5, -0.9, 1.5, 1.4, 0.02)):
+        m = np.zeros(g.shape, dtype=np.int8)
+        for _ in range(6):
+            a, b = rng.uniform(-0.9, 0.9, 2), rng.uniform(-0.9, 0.9, 2)
+            m |= _wall_map(g, a, b, int(rng.integers(10, 60)))
+        tiles = to_tiles(m)
+        ii, jj = np.nonzero(m >= q_min)
+        n_true = 0
+        for i, j in zip(ii[::7], jj[::7]):
+            sx, sy = rng.uniform(-1.0, 1.0, 2)
+            dx, dy = g.x0 + (j + 0.5) * g.res - sx, g.y0 + (i + 0.5) * g.res - sy
+            k = K.faces(tiles, g.geometry, int(i), int(j), dx, dy, q_min, cos2)
+            assert k == R.faces(m, int(i), int(j), dx, dy, q_min, cos2)
+            n_true += k
+        assert 0 < n_true < len(ii[::7])
 
 
 def test_a_wall_at_a_slant_in_the_cone_does_not_make_a_facing_walls_echo_unlikely():
