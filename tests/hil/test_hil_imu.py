@@ -115,6 +115,23 @@ def test_a_scan_in_the_yaw_sums_settling_does_not_freeze_it(clean):
         crawler.close()
 
 
+def test_a_move_returns_once_the_yaw_sum_has_ended_so_imu_at_once_reads_it_whole(clean):
+    """Crawler.settle_yaw (default on): move() returns once the robot's clock is IMU_YAW_SETTLE_MS past the MOVE's
+    reply, so an imu() at once reads the finished sum, the span GyroZero.correct assumes. With the z rate held at
+    10 °/s through the gait and its settling, the imu() read the moment the MOVE returns is the 10 °/s over both."""
+    twin = clean
+    crawler = Crawler.connect(twin.url, password=twin.password, timeout=10)
+    try:
+        assert crawler.settle_yaw
+        twin.world.hold_imu(0, 0, 16384, 0, 0, 1310, 0)
+        result = crawler.walk("forward")
+        got = crawler.imu().raw["yaw_cdeg"]
+        expected = div_round(1310 * 100, 131) * (result.duration + SETTLE_S)  # 0.01 deg
+        assert abs(got - expected) <= 0.01 * abs(expected) + 2, (got, expected)
+    finally:
+        crawler.close()
+
+
 def test_imu_yaw_after_a_turn_in_the_twin_is_the_turn(clean):
     """With the world's own gyro (each poll's rotation handed to the rig as a z-rate segment, played a poll late
     in simulated time), the firmware's sum over the gait and its settling is the MOVE's true turn: to the 10 ms

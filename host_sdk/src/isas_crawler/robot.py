@@ -220,9 +220,12 @@ class Crawler(BaseCrawler):
 
     settle_yaw (default on): a MOVE returns only once the firmware's sum of the z rate (IMU yaw_cdeg) has ended,
     IMU_YAW_SETTLE_MS of the robot's own clock (STATUS up_ms) past the MOVE's reply, so an `imu()` right after a
-    move reads the move's whole turn. (It was brought in when the firmware's ping loop did not run the sum's
-    sampler and a scan sent at once froze the sum; the firmware now samples through a scan's ping gaps, tested
-    with settle_yaw=False in tests/hil, docs/twin.md.)"""
+    move reads the move's whole turn, over the span GyroZero.correct takes off the offset for. (It was brought in
+    when the firmware's ping loop did not run the sum's sampler and a scan sent at once froze the sum; the
+    firmware now samples through a scan's ping gaps, tested with settle_yaw=False in tests/hil. Kept, measured
+    in session 9 in the physical twin: an imu() at once after move() read 0.13-0.62° short of the whole sum on
+    three of four motions, and 6.3° on one; with the wait, 0.000° on four, for ~0.35 s more a MOVE. The SDK's
+    own order, MOVE then a scan then rest reads, reads the sum long after it ended either way: docs/twin.md.)"""
 
     def __init__(self, transport, settle_yaw=True, **kw):
         super().__init__(**kw)
