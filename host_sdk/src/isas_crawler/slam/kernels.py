@@ -29,6 +29,7 @@ _EPS_A = 1e-12
 SCAN_CHUNKS = 64  # scan_update splits the particles into this many chunks (a scratch each, any thread count)
 _A_EXACT = 1e-6  # a half-plane's a above this: its bound dx = k0 + k1 dy is exact to about 1e-9 m
 _EPS_X = 1e-7  # metres: cells within this of a row's computed bound get the exact in_cone test
+NO_FACING = -2.0  # _cone_nearest's cos2 for any cell, facing the beam or not (a cosine is >= -1)
 _W_EXACT = 1e-4  # metres: rows where the range disk is narrower than this are tested cell by cell
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
 _BIG = 1e300  # a row bound that never binds
@@ -258,15 +259,17 @@ def flag_base(height, tw):
 
 
 @njit(cache=True, inline="always")
-def _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, first):
+def _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, first, cos2):
     """Distance to the nearest cell with q >= q_min in the cone up to r_cap (inf: none), the cells reference.cone_mask
-    finds; first: return the first such cell's distance found (any cell will do: _cone_has_occupied).
+    finds; first: return the first such cell's distance found (any cell will do: _cone_has_occupied); cos2 >= -1:
+    only cells whose wall faces the beam (faces, with cos2 = cos(2 face_angle); NO_FACING: any cell).
 
     Tile by tile over the cone's bounding box: one flag byte per 64 cells says whether a tile can hold one (a
     no-echo cone mostly crosses free space, so most tiles end here); a flagged tile is skipped when its centre
     lies farther than rho (the farthest cell centre from it) from the cone, i.e. outside the cone widened by rho:
     along < -rho, r > r_cap + rho, or |across| beyond both the wedge widened by rho / cos(half) and the strip
-    widened by rho. The cells of the remaining tiles are tested one by one with in_cone."""
+    widened by rho. The cells of the remaining tiles nearer than the nearest so far are tested one by one with
+    in_cone (and faces)."""
     height, width, tw, x0, y0, res = grid
     hw = 0.5 * res
     r_cap2 = r_cap * r_cap
@@ -285,6 +288,7 @@ def _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, first):
     wedge_pad = rho / ch
     r_out2 = (r_cap + rho) * (r_cap + rho)
     fb0 = flag_base(height, tw)
+    facing = cos2 >= -1.0
     for ti in range(i0 >> TILE_SHIFT, (i1 >> TILE_SHIFT) + 1):
         cy = y0 + ((ti << TILE_SHIFT) + 0.5 * TILE) * res - sy
         for tj in range(j0 >> TILE_SHIFT, (j1 >> TILE_SHIFT) + 1):
@@ -302,8 +306,10 @@ def _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, first):
                     j = (tj << TILE_SHIFT) + (u & TILE_MASK)
                     dx = x0 + (j + 0.5) * res - sx
                     dy = y0 + (i + 0.5) * res - sy
-                    if in_cone(dx, dy, ca, sa, t, hw, r_cap2):
-                        best2 = min(best2, dx * dx + dy * dy)
+                    r2 = dx * dx + dy * dy
+                    if r2 < best2 and in_cone(dx, dy, ca, sa, t, hw, r_cap2) and (
+                            not facing or faces(cells, grid, i, j, dx, dy, q_min, cos2)):
+                        best2 = r2
                         if first:
                             return math.sqrt(best2)
     return math.sqrt(best2)
@@ -313,7 +319,7 @@ def _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, first):
 def _cone_nearest_sure(cells, grid, sx, sy, ca, sa, t, r_cap, q_min):
     """Distance to the nearest cell with q >= q_min in the cone up to r_cap (inf: none): the sonar model's guard
     against multipath (sensor_model.SensorModel.l_guard), reference.cone_nearest_sure."""
-    return _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, False)
+    return _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, False, NO_FACING)
 
 
 @njit(cache=True, inline="always")
@@ -370,54 +376,14 @@ def faces(cells, grid, i, j, dx, dy, q_min, cos2):
 @njit(cache=True, inline="always")
 def _cone_nearest_facing(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, cos2):
     """Distance to the nearest cell with q >= q_min in the cone up to r_cap whose wall faces the beam (faces; inf:
-    none), on the map before the beam: tile by tile as _cone_nearest, the flagged tiles' cells nearer than the
-    nearest facing one so far tested with in_cone and then faces. reference.cone_nearest_facing."""
-    height, width, tw, x0, y0, res = grid
-    hw = 0.5 * res
-    r_cap2 = r_cap * r_cap
-    best2 = math.inf
-    ch = max(half_cos(t), 1e-3)
-    xlo, xhi, ylo, yhi = cone_extent(ca, sa, t, r_cap)
-    pad = hw / ch + _EPS_X
-    inv = 1.0 / res
-    i0 = max(int(math.floor((sy + ylo - pad - y0) * inv)), 0)
-    i1 = min(int(math.floor((sy + yhi + pad - y0) * inv)), height - 1)
-    j0 = max(int(math.floor((sx + xlo - pad - x0) * inv)), 0)
-    j1 = min(int(math.floor((sx + xhi + pad - x0) * inv)), width - 1)
-    if i1 < i0 or j1 < j0:
-        return math.inf
-    rho = (TILE - 1) * 0.5 * math.sqrt(2.0) * res * (1.0 + 1e-9) + _EPS_X
-    wedge_pad = rho / ch
-    r_out2 = (r_cap + rho) * (r_cap + rho)
-    fb0 = flag_base(height, tw)
-    for ti in range(i0 >> TILE_SHIFT, (i1 >> TILE_SHIFT) + 1):
-        cy = y0 + ((ti << TILE_SHIFT) + 0.5 * TILE) * res - sy
-        for tj in range(j0 >> TILE_SHIFT, (j1 >> TILE_SHIFT) + 1):
-            if cells[fb0 + ti * tw + tj] == 0:
-                continue
-            cx = x0 + ((tj << TILE_SHIFT) + 0.5 * TILE) * res - sx
-            along = cx * ca + cy * sa
-            across = abs(cy * ca - cx * sa)
-            if along < -rho or cx * cx + cy * cy > r_out2 or (across > along * t + wedge_pad and across > hw + rho):
-                continue
-            base = ((ti * tw + tj) << (2 * TILE_SHIFT))
-            for u in range(TILE * TILE):
-                if cells[base + u] >= q_min:
-                    i = (ti << TILE_SHIFT) + (u >> TILE_SHIFT)
-                    j = (tj << TILE_SHIFT) + (u & TILE_MASK)
-                    dx = x0 + (j + 0.5) * res - sx
-                    dy = y0 + (i + 0.5) * res - sy
-                    r2 = dx * dx + dy * dy
-                    if r2 < best2 and in_cone(dx, dy, ca, sa, t, hw, r_cap2) and faces(cells, grid, i, j, dx, dy,
-                                                                                       q_min, cos2):
-                        best2 = r2
-    return math.sqrt(best2)
+    none), on the map before the beam (_cone_nearest with the facing test). reference.cone_nearest_facing."""
+    return _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, q_min, False, cos2)
 
 
 @njit(cache=True, inline="always")
 def _cone_has_occupied(cells, grid, sx, sy, ca, sa, t, r_cap):
     """Any cell with q > 0 in the cone up to r_cap, the same cells as reference.cone_mask finds."""
-    return _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, 1, True) < math.inf
+    return _cone_nearest(cells, grid, sx, sy, ca, sa, t, r_cap, 1, True, NO_FACING) < math.inf
 
 
 @njit(cache=True, inline="always")
