@@ -49,3 +49,86 @@ def test_fit_gait_mean_and_covariance():
     with pytest.raises(calibrate.CalibrationInputError, match="unknown profile"):
         calibrate.fit_gait({"hop": steps})
     assert math.isfinite(fitted[2][2])
+
+
+def _series(scale, rate, turns, rng, read_sigma=calibrate.HEADING_READ_SIGMA, move_sigma=math.radians(0.1)):
+    """Synthetic gyro series: each true turn through the scale, plus the zero rate left over its span, plus the
+    movements' own errors; the operator's reading off by read_sigma twice."""
+    out = []
+    for k, t in enumerate(turns):
+        moves = int(abs(t) / 0.3)
+        secs = 4.3 * moves
+        gyro = (1 + scale) * t + rate * secs + move_sigma * math.sqrt(moves) * rng.standard_normal()
+        read = t + read_sigma * math.sqrt(2) * rng.standard_normal()
+        out.append(calibrate.GyroSeries("turn_left" if t > 0 else "turn_right", moves, secs, gyro, read))
+    return out
+
+
+def test_fit_gyro_recovers_the_scale_and_the_zero_rate_left():
+    rng = np.random.default_rng(4)
+    errors = []
+    for _ in range(200):
+        s = _series(0.021, math.radians(0.004), [4 * math.pi, -4 * math.pi] * 2, rng)
+        fit = calibrate.fit_gyro(s)
+        errors.append((fit.scale - 0.021) / fit.scale_sigma)
+        assert fit.series == 4 and fit.chi2 is not None
+    errors = np.array(errors)
+    # the standard error is honest: the errors over it are about N(0, 1) (scaled up only when chi² > 1)
+    assert abs(errors.mean()) < 0.25 and 0.6 < errors.std() < 1.3
+    assert fit.scale_sigma < 0.001 and abs(math.degrees(fit.rate) - 0.004) < 5 * math.degrees(fit.rate_sigma)
+    one_way = calibrate.fit_gyro(_series(-0.01, 0.0, [4 * math.pi] * 2, rng))
+    assert one_way.rate == 0.0 and one_way.scale == pytest.approx(-0.01, abs=5 * one_way.scale_sigma)
+    with pytest.raises(calibrate.CalibrationError, match="no series"):
+        calibrate.fit_gyro([])
+    with pytest.raises(calibrate.CalibrationError, match="half a turn"):
+        calibrate.fit_gyro(_series(0.0, 0.0, [1.0], rng))
+
+
+def test_the_gyro_scale_in_the_calibration_file(tmp_path):
+    path = tmp_path / "cal.json"
+    path.write_text(calibration.DEFAULT_CALIBRATION.read_text())
+    cal = calibration.load_calibration(path)
+    assert not cal.gyro.calibrated and cal.gyro.scale == 0.0
+    assert cal.gyro.scale_sigma == calibration.GYRO_SCALE_TOLERANCE  # uncalibrated: the datasheet's tolerance
+    fit = calibrate.GyroFit(-0.0123, 0.0007, 0.0, 0.0, 4, 0.8)
+    calibration.save_calibration(calibrate.with_gyro(cal, fit), path)
+    back = calibration.load_calibration(path)
+    assert back.gyro == calibration.GyroCalibration(-0.0123, 0.0007) and back.gyro.calibrated
+    assert back.profiles == cal.profiles
+    calibration.save_calibration(cal, path)  # an uncalibrated gyro leaves no key behind
+    assert "gyro" not in path.read_text()
+    for bad in ('"gyro": 3', '"gyro": {"scale": 0.5}', '"gyro": {"scale": "x"}', '"gyro": {"tilt": 1}'):
+        path.write_text(calibration.DEFAULT_CALIBRATION.read_text().replace('"version": 1', '"version": 1, ' + bad))
+        with pytest.raises(calibration.CalibrationError, match="gyro"):
+            calibration.load_calibration(path)
+
+
+def test_gyro_zero_reads_turns_through_the_calibrated_scale():
+    from isas_crawler.motion_model import GyroZero
+    zero = GyroZero(scale=0.02)
+    for _ in range(10):
+        zero.rest(math.radians(0.5))
+    summed = 1.02 * 0.3 + math.radians(0.5) * GyroZero.summed_seconds(4.0)
+    assert zero.correct(summed, 4.0) == pytest.approx(0.3)
+    cal = calibrate.with_gyro(calibration.load_calibration(), calibrate.GyroFit(0.02, 0.001, 0.0, 0.0, 4, None))
+    assert GyroZero.of(cal).scale == 0.02 and GyroZero.of(None).scale == 0.0
+    with pytest.raises(ValueError, match="scale"):
+        GyroZero(scale=float("nan"))
+
+
+@pytest.mark.parametrize("seed", [11, 13])
+def test_calibrate_gyro_in_the_physical_world_measures_the_parts_scale(seed):
+    """The robot of a seed turns in place on a session of its own, read by a simulated operator: the fit finds that
+    session's scale within its standard error, and the run's (session 0) within that and the day's change."""
+    from isas_crawler.physics import Gyro, GyroErrors, Physics
+    from isas_crawler.sim import default_scene_path, load_scene
+    cal, fit = calibrate.calibrate_gyro_in_world(load_scene(default_scene_path()), Physics(), seed=seed)
+    session = Gyro(GyroErrors(), seed, session=1).scale
+    run = Gyro(GyroErrors(), seed).scale
+    assert abs(run) > 0.005  # these seeds' parts are off by more than the fit's error
+    assert abs(fit.scale - session) < 4 * fit.scale_sigma and fit.scale_sigma < 0.0015
+    assert abs(fit.scale - run) < 4 * math.hypot(fit.scale_sigma, GyroErrors().session_scale_sigma)
+    assert cal.gyro == calibration.GyroCalibration(fit.scale, fit.scale_sigma)
+    _, ideal = calibrate.calibrate_gyro_in_world(load_scene(default_scene_path()), Physics().without("gyro"),
+                                                 seed=seed)
+    assert abs(ideal.scale) < 4 * ideal.scale_sigma  # the ideal gyro has no scale error to find

@@ -16,7 +16,8 @@ def run(capsys, *argv):
 
 
 def test_help_everywhere(capsys):
-    for argv in ([], ["call"], ["status"], ["calibrate"], ["calibrate", "sonar"], ["calibrate", "gait"]):
+    for argv in ([], ["call"], ["status"], ["calibrate"], ["calibrate", "sonar"], ["calibrate", "gait"],
+                 ["calibrate", "gyro"]):
         with pytest.raises(SystemExit) as e:
             cli.main([*argv, "--help"])
         assert e.value.code == 0
@@ -157,3 +158,26 @@ def test_calibrate_gait_with_an_operator_over_rest(capsys, yun, tmp_path, monkey
     fwd = calibration.load_calibration(cal).profiles["forward"]
     assert fwd.mean == pytest.approx([0.03, 0.0, 0.0], abs=1e-9)
     assert fwd.cov[0][0] == pytest.approx(np.var([0.03, 0.028, 0.032], ddof=1))
+
+
+def test_calibrate_gyro_on_the_simulated_crawler(capsys, tmp_path):
+    """`crawler calibrate gyro` turns the simulated robot of --seed in place and writes the scale it fitted; the
+    recorded series fit again from their CSV; bad input is a usage error."""
+    from isas_crawler.physics import Gyro, GyroErrors
+    cal = tmp_path / "cal.json"
+    cal.write_text(calibration.DEFAULT_CALIBRATION.read_text())
+    meas = tmp_path / "series.csv"
+    code, out, err = run(capsys, "calibrate", "gyro", "--target", "sim", "--seed", "13", "--turns", "1",
+                         "--series", "2", "--calibration", str(cal), "--save-measurements", str(meas))
+    assert code == 0, err
+    assert "2 series of 1 whole turns" in out and "gyro scale error" in out
+    g = calibration.load_calibration(cal).gyro
+    assert g.calibrated and abs(g.scale - Gyro(GyroErrors(), 13, session=1).scale) < 4 * g.scale_sigma
+    code, out, err = run(capsys, "calibrate", "gyro", "--measurements", str(meas), "--dry-run",
+                         "--calibration", str(cal))
+    assert code == 0 and "dry run" in out
+    meas.write_text("profile,moves\nturn_left,3\n")
+    code, _, err = run(capsys, "calibrate", "gyro", "--measurements", str(meas), "--calibration", str(cal))
+    assert code == 2 and "missing column" in err
+    code, _, err = run(capsys, "calibrate", "gyro", "--calibration", str(cal))
+    assert code == 2 and "give --target" in err

@@ -279,6 +279,29 @@ def test_the_physical_gyro_reads_every_movement_off_by_the_runs_offset_and_scale
     assert np.array_equal(c.true_path, ideal.true_path)  # the gyro's errors leave the walk alone
 
 
+def test_the_gyro_scale_switch_and_another_session_of_the_same_part():
+    """"gyro_scale" turns the scale error alone off: the offset and every other draw of the run stay; a session
+    >= 1 of a seed's part (a calibration) has the part's scale moved by session_scale_sigma and an offset of its
+    own, and leaves session 0 (the run) as it was."""
+    from isas_crawler.physics import Gyro, GyroErrors, Physics
+    s = sim.load_scene(sim.default_scene_path())
+    p = Physics().without("gyro_scale")
+    assert p.gyro.scale_sigma == 0.0 and p.gyro.offset_sigma == GyroErrors().offset_sigma
+    assert p.describe() == "physical without gyro_scale" and Physics().without("gyro").gyro is None
+    full, flat = sim.SimCrawler(s, seed=13), sim.SimCrawler(s, seed=13, physics=p)
+    assert flat.gyro.scale == 0.0 and flat.gyro.offset == full.gyro.offset and abs(full.gyro.scale) > 0.01
+    for name in ("turn_left", "forward"):
+        full.walk(name)
+        flat.walk(name)
+    assert np.array_equal(full.true_path, flat.true_path)
+    scales = np.array([Gyro(GyroErrors(), k, session=1).scale - Gyro(GyroErrors(), k).scale for k in range(300)])
+    assert scales.std() == pytest.approx(GyroErrors().session_scale_sigma, rel=0.15)
+    assert Gyro(GyroErrors(), 5, session=1).offset != Gyro(GyroErrors(), 5).offset
+    assert Gyro(GyroErrors(), 5, session=2).scale != Gyro(GyroErrors(), 5, session=1).scale
+    assert sim.SimCrawler(s, seed=13, gyro_session=1).gyro.scale == Gyro(GyroErrors(), 13, session=1).scale
+    assert Gyro(None, 5, session=1).scale == 0.0
+
+
 def test_the_physical_gyro_has_the_parts_white_noise_per_sample():
     """MPU-6050 at DLPF_CFG 0: 0.005 °/s/√Hz over 256 Hz is 0.08 °/s a sample; a read at rest shows it around the
     offset, and a movement's sum of samples 10 ms apart has sample_sigma · √(0.01 s · duration) of it."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -188,6 +189,188 @@ def calibrate_gait_in_world(scene, physics=None, seed=0, calibration: Calibratio
     for name in profiles:
         measured[name] = collect_gait(crawler, name, repeats, sim_step_meter(crawler))
     return with_gait(cal, fit_gait(measured))
+
+
+# ---- gyro ---------------------------------------------------------------------------------------------------
+# The z gyro's scale error (its sensitivity, ±3 % on the datasheet) is the part's: the SDK cannot see it at rest,
+# and uncorrected it misreads every turn by the same share (1 % of a route's 400° is 4°). The procedure: the
+# operator sets the crawler's straight edge against a reference edge (a ruler taped to the table), the crawler
+# turns in place with the turn profile until the firmware's summed turns (each less the zero rate read at rest
+# before and after it, as on a run: motion_model.GyroZero) come to a whole number of full turns, and the operator
+# reads how far past the reference edge it stands (a protractor: counter-clockwise positive). The true turn is that
+# reading plus the whole turns the gyro counted; series alternate left and right turns, so a zero rate left over
+# by GyroZero (the same sign either way) is told apart from the scale (the opposite sign).
+GYRO_TURNS = 2  # whole turns in place per series
+GYRO_SERIES = 4  # series, alternately turn_left and turn_right
+GYRO_PROFILES = ("turn_left", "turn_right")
+# The operator's alignment at the start and reading at the end, each off by this much (1σ): a set square against
+# the body's edge and a protractor. The simulated operator (heading_reader) draws it; the fit weights by it.
+HEADING_READ_SIGMA = math.radians(0.5)
+GYRO_READ_STREAM = 0x6B12  # the simulated operator's reading errors: random stream [seed, GYRO_READ_STREAM]
+
+
+@dataclass(frozen=True)
+class GyroSeries:
+    """One series of the gyro's calibration: profile turned `moves` times; seconds: the span the firmware summed
+    the z rate over (GyroZero.summed_seconds, added); gyro: the summed turns less the zero rate read at rest (rad,
+    the raw scale: GyroZero with scale 0); true: the turn the operator read (rad)."""
+    profile: str
+    moves: int
+    seconds: float
+    gyro: float
+    true: float
+
+
+@dataclass(frozen=True)
+class GyroFit:
+    """fit_gyro's result: the scale error (gyro = (1 + scale) · true + rate · seconds) and the zero rate GyroZero
+    left (rad/s, 0 when every series turned one way), with their standard errors; chi2: the weighted residual per
+    degree of freedom (None without one)."""
+    scale: float
+    scale_sigma: float
+    rate: float
+    rate_sigma: float
+    series: int
+    chi2: float | None
+
+
+class HeadingReader:
+    """The simulated operator of the gyro's calibration: start() sets the reference edge where the crawler stands
+    (truth() -> the true pose), off by read_sigma; read() is the true heading's angle from it, (-π, π], read off by
+    read_sigma again. For SimCrawler (its true_pose) and the twin (its world's pose, targets.open_twin's truth)."""
+
+    def __init__(self, truth, seed=None, read_sigma: float = HEADING_READ_SIGMA):
+        self.truth = truth
+        self.read_sigma = float(read_sigma)
+        self.rng = np.random.default_rng([int(seed), GYRO_READ_STREAM] if isinstance(seed, (int, np.integer))
+                                         else None)
+        self.reference = None
+
+    def _heading(self):
+        return float(np.asarray(self.truth(), dtype=float)[2]) + self.read_sigma * float(self.rng.standard_normal())
+
+    def start(self):
+        self.reference = self._heading()
+
+    def read(self) -> float:
+        return float(wrap(self._heading() - self.reference))
+
+
+def collect_gyro(crawler, reader, turns: int = GYRO_TURNS, series: int = GYRO_SERIES, profiles=GYRO_PROFILES,
+                 on_move=None) -> list[GyroSeries]:
+    """Run the gyro's calibration: `series` series of `turns` whole turns in place (profiles in turn); reader:
+    start() when the crawler stands at the reference edge, read() -> its heading past the edge (rad) at the end
+    (HeadingReader, or an operator's prompt). GYRO_REST_READS IMU readings at every rest give GyroZero the zero
+    rate; each movement's turn is the IMU's sum read after them. on_move(series, moves, summed) after each MOVE."""
+    from .motion_model import GYRO_REST_READS, GyroZero
+    if int(turns) < 1 or int(series) < 1:
+        raise CalibrationError(f"gyro: turns and series must be >= 1, got {turns!r} and {series!r}")
+    zero = GyroZero()  # scale 0: the raw scale is what is fitted
+    out = []
+
+    def rest():
+        reading = None
+        for _ in range(GYRO_REST_READS):
+            reading = crawler.imu()
+            zero.rest(reading)
+        return reading
+
+    for k in range(int(series)):
+        name = profiles[k % len(profiles)]
+        step = abs(float(crawler.calibration.profiles[name].mean[2]))
+        if step <= 0:
+            raise CalibrationError(f"gyro: profile {name} does not turn (its mean dθ is 0)")
+        goal = 2 * math.pi * int(turns)
+        most = int(3 * goal / step) + 10  # a turn profile that turns a third of its calibration is broken
+        reader.start()
+        rest()
+        total = seconds = 0.0
+        moves = 0
+        while abs(total) < goal - step / 2:
+            result = getattr(crawler, name)()
+            reading = rest()
+            if reading.turn is None:
+                raise CalibrationError("gyro: the firmware's IMU reply has no yaw sum (yaw_cdeg)")
+            total += zero.correct(reading.turn, result.duration)
+            seconds += GyroZero.summed_seconds(result.duration)
+            moves += 1
+            if on_move is not None:
+                on_move(k, moves, total)
+            if moves >= most:
+                raise CalibrationError(f"gyro: {moves} x {name} summed only {math.degrees(total):.0f} deg of "
+                                       f"{math.degrees(goal):.0f}")
+        reading = float(reader.read())
+        true = reading + 2 * math.pi * round((total - reading) / (2 * math.pi))
+        out.append(GyroSeries(name, moves, seconds, float(total), float(true)))
+    return out
+
+
+def fit_gyro(series, read_sigma: float = HEADING_READ_SIGMA, move_sigma: float | None = None) -> GyroFit:
+    """Weighted least squares of gyro − true = scale · true + rate · seconds over the series, each weighted by its
+    error: the operator's two readings (read_sigma each) and each movement's own (move_sigma, default
+    motion_model.GyroResidual's white_sigma); the rate only when series turned both ways. Standard errors from
+    those weights, scaled up by the residual's chi² per degree of freedom when it exceeds 1."""
+    from .motion_model import GyroResidual
+    move_sigma = GyroResidual().white_sigma if move_sigma is None else float(move_sigma)
+    s = list(series)
+    if not s:
+        raise CalibrationError("gyro: no series to fit")
+    true = np.array([x.true for x in s])
+    if np.any(np.abs(true) < math.pi):
+        raise CalibrationError("gyro: every series must turn at least half a turn")
+    secs = np.array([x.seconds for x in s])
+    y = np.array([x.gyro for x in s]) - true
+    var = 2 * read_sigma ** 2 + np.array([x.moves for x in s]) * move_sigma ** 2
+    both = bool(np.any(true > 0) and np.any(true < 0))
+    a = np.column_stack([true, secs]) if both else true[:, None]
+    w = 1.0 / var
+    normal = a.T @ (a * w[:, None])
+    cov = np.linalg.inv(normal)
+    p = cov @ (a.T @ (w * y))
+    dof = len(s) - a.shape[1]
+    chi2 = float(np.sum(w * (y - a @ p) ** 2) / dof) if dof > 0 else None
+    if chi2 is not None and chi2 > 1:
+        cov = cov * chi2
+    rate, rate_sigma = (float(p[1]), float(math.sqrt(cov[1, 1]))) if both else (0.0, 0.0)
+    return GyroFit(float(p[0]), float(math.sqrt(cov[0, 0])), rate, rate_sigma, len(s), chi2)
+
+
+def with_gyro(cal: Calibration, fit: GyroFit) -> Calibration:
+    from .calibration import GyroCalibration
+    return dataclasses.replace(cal, gyro=GyroCalibration(fit.scale, fit.scale_sigma))
+
+
+def read_gyro_csv(path) -> list[GyroSeries]:
+    """profile,moves,seconds,gyro_rad,true_rad rows (one per series) → [GyroSeries]."""
+    out = []
+    for n, row in _csv_rows(path, ("profile", "moves", "seconds", "gyro_rad", "true_rad")):
+        try:
+            out.append(GyroSeries(row["profile"].strip(), int(row["moves"]), float(row["seconds"]),
+                                  float(row["gyro_rad"]), float(row["true_rad"])))
+        except ValueError as e:
+            raise CalibrationError(f"{path}:{n}: numbers expected, got {row}") from e
+    return out
+
+
+def write_gyro_csv(series, path):
+    with Path(path).open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["profile", "moves", "seconds", "gyro_rad", "true_rad"])
+        w.writerows([x.profile, x.moves, x.seconds, x.gyro, x.true] for x in series)
+
+
+def calibrate_gyro_in_world(scene, physics=None, seed=0, calibration: Calibration | None = None,
+                            turns: int = GYRO_TURNS, series: int = GYRO_SERIES,
+                            read_sigma: float = HEADING_READ_SIGMA) -> tuple[Calibration, GyroFit]:
+    """`crawler calibrate gyro --target sim://SCENE --seed SEED` as a function: the robot of `seed` (its gyro is the
+    part physics.Gyro draws for that seed), at a calibration of its own (session 1: physics.Gyro's sensitivity
+    moves with the day's temperature), turns in place at the scene's start, read by a simulated operator
+    (HeadingReader, read_sigma); returns the calibration with the fitted gyro scale, and the fit."""
+    from .sim import SimCrawler
+    crawler = SimCrawler(scene, seed=seed, calibration=calibration, physics=physics, gyro_session=1)
+    s = collect_gyro(crawler, HeadingReader(lambda: crawler.true_pose, seed, read_sigma), turns, series)
+    fit = fit_gyro(s, read_sigma)
+    return with_gyro(crawler.calibration, fit), fit
 
 
 def _csv_rows(path, columns):

@@ -130,6 +130,31 @@ FIRMWARE_SERVOS: tuple[ServoCal, ...] = tuple(
              getattr(limits, f"SERVO{i}_TRIM_US"), getattr(limits, f"SERVO{i}_DIR")) for i in range(limits.SERVO_COUNT))
 
 
+# The z gyro's sensitivity tolerance before calibration (MPU-6050 datasheet PS-MPU-6000A rev 3.4: ±3 % at 25 °C,
+# taken as 2σ): the scale error an uncalibrated part may have.
+GYRO_SCALE_TOLERANCE = 0.015
+
+
+@dataclass(frozen=True)
+class GyroCalibration:
+    """The z gyro's scale error as `crawler calibrate gyro` measured it (calibrate.fit_gyro): the firmware's summed
+    turn is the true one times 1 + scale (plus the zero-rate offset, which the SDK measures at rest on every run:
+    motion_model.GyroZero); scale_sigma is the fit's standard error. The default, no calibration: scale 0 with the
+    datasheet's tolerance (GYRO_SCALE_TOLERANCE). motion_model.GyroZero divides every corrected turn by 1 + scale."""
+    scale: float = 0.0
+    scale_sigma: float = GYRO_SCALE_TOLERANCE
+
+    def __post_init__(self):
+        if not (math.isfinite(self.scale) and abs(self.scale) < 0.2):
+            raise CalibrationError(f"gyro.scale: expected a number within +-0.2, got {self.scale!r}")
+        if not (math.isfinite(self.scale_sigma) and self.scale_sigma >= 0):
+            raise CalibrationError(f"gyro.scale_sigma: expected a number >= 0, got {self.scale_sigma!r}")
+
+    @property
+    def calibrated(self) -> bool:
+        return self != GyroCalibration()
+
+
 @dataclass(frozen=True)
 class Calibration:
     profiles: dict[str, MotionProfile]
@@ -138,6 +163,7 @@ class Calibration:
     gait: GaitGeometry = field(default_factory=GaitGeometry)
     servos: tuple[ServoCal, ...] = FIRMWARE_SERVOS
     timing: ServoTiming = field(default_factory=ServoTiming)
+    gyro: GyroCalibration = field(default_factory=lambda: GyroCalibration())
 
 
 class CalibrationError(ValueError):
@@ -176,6 +202,21 @@ def _profile(name, d):
     return MotionProfile(name, move, mean, cov)
 
 
+def _gyro(d) -> "GyroCalibration":
+    """The file's optional "gyro" object ({"scale": ..., "scale_sigma": ...}; absent: uncalibrated)."""
+    if d is None:
+        return GyroCalibration()
+    if not isinstance(d, dict):
+        raise CalibrationError('calibration: gyro: expected an object {"scale": ..., "scale_sigma": ...}')
+    unknown = sorted(set(d) - {"scale", "scale_sigma"})
+    if unknown:
+        raise CalibrationError(f"calibration: gyro: unknown key(s) {', '.join(unknown)}")
+    try:
+        return GyroCalibration(**{k: float(v) for k, v in d.items()})
+    except (TypeError, ValueError) as e:
+        raise CalibrationError(f"calibration: gyro: bad value ({e})") from e
+
+
 def calibration_from_dict(d: dict, servos: tuple[ServoCal, ...] = FIRMWARE_SERVOS,
                           timing: ServoTiming | None = None) -> Calibration:
     """Build a Calibration from the file's JSON object; the servos are the firmware's (config.h) unless given."""
@@ -189,12 +230,13 @@ def calibration_from_dict(d: dict, servos: tuple[ServoCal, ...] = FIRMWARE_SERVO
         raise CalibrationError(f"calibration: missing key {e.args[0]!r}") from e
     except (TypeError, ValueError) as e:
         raise CalibrationError(f"calibration: bad value ({e})") from e
+    gyro = _gyro(d.get("gyro"))
     missing = [n for n in PROFILE_NAMES if n not in profiles]
     if missing:
         raise CalibrationError(f"calibration: profiles missing: {', '.join(missing)}")
     if len(beams) != limits.SONAR_COUNT:
         raise CalibrationError(f"calibration: expected {limits.SONAR_COUNT} beams")
-    return Calibration(profiles, noise, beams, gait, tuple(servos), timing or ServoTiming())
+    return Calibration(profiles, noise, beams, gait, tuple(servos), timing or ServoTiming(), gyro)
 
 
 def calibration_path(path=None) -> Path:
@@ -217,6 +259,10 @@ def calibration_to_dict(cal: Calibration, base: dict | None = None) -> dict:
     g = cal.gait
     d["gait"] = {"big_stroke": g.big_stroke, "front_stroke": g.front_stroke, "back_stroke": g.back_stroke,
                  "front_x": g.front_x, "back_x": g.back_x}
+    if cal.gyro.calibrated:  # an uncalibrated gyro writes no key: the file stays as it was
+        d["gyro"] = {"scale": cal.gyro.scale, "scale_sigma": cal.gyro.scale_sigma}
+    else:
+        d.pop("gyro", None)
     return d
 
 

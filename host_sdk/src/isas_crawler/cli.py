@@ -248,6 +248,59 @@ def cmd_calibrate_gait(args) -> int:
     return _save(calibrate.with_gait(cal, fitted), args, "gait profiles")
 
 
+class _OperatorHeading:
+    """The gyro calibration's reader for a real crawler: the operator aligns it and reads a protractor."""
+
+    def __init__(self, assume_yes=False):
+        self.assume_yes = assume_yes
+
+    def start(self):
+        msg = "Set the crawler's straight edge against the reference edge, then press Enter: "
+        print(msg) if self.assume_yes else input(msg)
+
+    def read(self):
+        while True:
+            text = input("angle of the crawler's edge past the reference edge, degrees counter-clockwise "
+                         "(negative if short of it): ")
+            try:
+                return math.radians(float(text))
+            except ValueError:
+                print("one number, please (e.g. -2.5)")
+
+
+def cmd_calibrate_gyro(args) -> int:
+    from . import calibrate
+    from .calibration import load_calibration
+    try:
+        cal = load_calibration(args.calibration)
+        if args.measurements:
+            series = calibrate.read_gyro_csv(args.measurements)
+        elif args.target:
+            turns = calibrate.GYRO_TURNS if args.turns is None else args.turns
+            n = calibrate.GYRO_SERIES if args.series is None else args.series
+            # the simulated robot of --seed on a session of its own (physics.Gyro): a calibration is not the run
+            sim = args.target == "sim" or args.target.startswith("sim://")
+            with _connect(args, calibration=cal, **({"gyro_session": 1} if sim else {})) as c:
+                reader = calibrate.HeadingReader(lambda: c.true_pose, args.seed) if sim else _OperatorHeading()
+                print(f"gyro: {n} series of {turns} whole turns in place, {', '.join(calibrate.GYRO_PROFILES)} "
+                      "in turn")
+                series = calibrate.collect_gyro(c, reader, turns, n)
+            if args.save_measurements:
+                calibrate.write_gyro_csv(series, args.save_measurements)
+        else:
+            return _fail("calibrate gyro: give --target (turn and read) or --measurements CSV")
+        fit = calibrate.fit_gyro(series)
+    except CrawlerError as e:
+        return _crawler_error(e)
+    except (ValueError, OSError) as e:
+        return _fail(f"calibrate gyro: {e}")
+    for x in series:
+        print(f"{x.profile:>10}: {x.moves} moves, gyro {math.degrees(x.gyro):+.2f}°, read {math.degrees(x.true):+.2f}°")
+    print(f"gyro scale error {fit.scale * 100:+.3f} % ± {fit.scale_sigma * 100:.3f} %, zero rate left "
+          f"{math.degrees(fit.rate):+.4f} ± {math.degrees(fit.rate_sigma):.4f} °/s (n={fit.series})")
+    return _save(calibrate.with_gyro(cal, fit), args, "gyro scale")
+
+
 # ---- the parser ------------------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
@@ -271,21 +324,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the raw reply")
     p.set_defaults(func=cmd_status)
 
-    cal = sub.add_parser("calibrate", help="calibration procedures (sonar noise, gait profiles)",
-                         description="Fit the calibration file's sonar noise model or gait profiles.")
-    csub = cal.add_subparsers(dest="what", metavar="sonar|gait", required=True)
+    cal = sub.add_parser("calibrate", help="calibration procedures (sonar noise, gait profiles, gyro scale)",
+                         description="Fit the calibration file's sonar noise model, gait profiles or gyro scale.")
+    csub = cal.add_subparsers(dest="what", metavar="sonar|gait|gyro", required=True)
     for name, func, doc in (
             ("sonar", cmd_calibrate_sonar, "Readings at known distances (the report: 20 x 10 readings at 2 cm to "
                                            "2 m) give mean and spread per distance and the noise model "
                                            "sigma(r) = sigma0 + k r."),
             ("gait", cmd_calibrate_gait, "Measured body-frame steps of each gait profile give its mean step and "
-                                         "covariance.")):
+                                         "covariance."),
+            ("gyro", cmd_calibrate_gyro, "Whole turns in place from a reference edge, the firmware's summed turns "
+                                         "against the angle read at the end, give the gyro's scale error.")):
         p = csub.add_parser(name, help=doc.split(" give")[0].lower(), description=doc)
         _add_target(p, positional=False)
         p.add_argument("--calibration", metavar="FILE",
                        help="calibration file to update (default $ISAS_CALIBRATION or the package's)")
         p.add_argument("--dry-run", action="store_true", help="print the fit, change no file")
-        p.add_argument("--repeats", type=int, default=20, help="measurements per distance or profile (default 20)")
+        if name != "gyro":
+            p.add_argument("--repeats", type=int, default=20,
+                           help="measurements per distance or profile (default 20)")
         p.set_defaults(func=func)
         if name == "sonar":
             p.add_argument("--from-csv", metavar="CSV", help="fit recorded readings (columns distance_m,reading_m)")
@@ -298,6 +355,14 @@ def build_parser() -> argparse.ArgumentParser:
                            help="readings per US request (default 10)")
             p.add_argument("--k", type=float, default=3.0, help="outlier rule for the filtered column (default 3)")
             p.add_argument("--yes", action="store_true", help="do not wait for Enter between distances")
+        elif name == "gyro":
+            # defaults: calibrate.GYRO_TURNS and GYRO_SERIES, filled in when the command runs (numpy loads late)
+            p.add_argument("--turns", type=int, help="whole turns in place per series (default calibrate.GYRO_TURNS)")
+            p.add_argument("--series", type=int,
+                           help="series, turning left and right in turn (default calibrate.GYRO_SERIES)")
+            p.add_argument("--measurements", metavar="CSV",
+                           help="fit recorded series (columns profile,moves,seconds,gyro_rad,true_rad)")
+            p.add_argument("--save-measurements", metavar="CSV", help="also write the series measured")
         else:
             p.add_argument("--measurements", metavar="CSV",
                            help="fit recorded steps (columns profile,dx_m,dy_m,dtheta_rad)")

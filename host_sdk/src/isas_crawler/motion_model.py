@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .calibration import MotionProfile
+from .calibration import GYRO_SCALE_TOLERANCE, MotionProfile
 from .kinematics import compose
 from .limits import IMU_YAW_SETTLE_MS
 
@@ -40,16 +40,26 @@ class GyroZero:
     one after it, read before its turn (Controller: scan, rest, then the turn), like a zero-velocity update on
     either side. `correct(turn, duration)` takes that offset's integral over the movement's duration and its
     settling off the measured turn. What is left (the reads' noise, the wander within the movement, the scale
-    error) is the motion model's GYRO_TURN_SIGMA. (Through session 7 the estimate was an exponential mean over 20
+    error) is the motion model's GYRO_TURN_SIGMA. scale: the part's scale error as `crawler calibrate gyro` measured
+    it (calibration.GyroCalibration; 0: uncalibrated): the corrected turn is divided by 1 + scale. (Through session 7 the estimate was an exponential mean over 20
     rests: in the twin's physical world, whose offset wanders over the whole simulated time, it lagged the
     wander by some 0.1 °/s and the demo's heading by 9° over the route: docs/twin.md.)"""
 
-    def __init__(self, window: int = GYRO_ZERO_WINDOW * GYRO_REST_READS):
+    def __init__(self, window: int = GYRO_ZERO_WINDOW * GYRO_REST_READS, scale: float = 0.0):
         if int(window) < 1:
             raise ValueError(f"window must be >= 1 reading, got {window!r}")
+        if not (math.isfinite(scale) and abs(scale) < 0.2):
+            raise ValueError(f"scale must be a number within +-0.2, got {scale!r}")
         self.window = int(window)
+        self.scale = float(scale)
         self._reads = collections.deque(maxlen=self.window)
         self.rate = 0.0  # rad/s: the offset's estimate (0 until a reading came)
+
+    @classmethod
+    def of(cls, calibration, **kw) -> "GyroZero":
+        """The zero-rate estimate with the calibration's gyro scale (Calibration.gyro; None: the default file's)."""
+        from .calibration import default_calibration
+        return cls(scale=(calibration or default_calibration()).gyro.scale, **kw)
 
     @property
     def n(self) -> int:
@@ -66,8 +76,8 @@ class GyroZero:
 
     def correct(self, turn: float, duration_s: float) -> float:
         """The movement's turn (rad) less the offset over the time the firmware summed it (the MOVE's duration s
-        plus IMU_YAW_SETTLE_MS)."""
-        return turn - self.rate * self.summed_seconds(duration_s)
+        plus IMU_YAW_SETTLE_MS), through the calibrated scale: (turn - rate * T) / (1 + scale)."""
+        return (turn - self.rate * self.summed_seconds(duration_s)) / (1.0 + self.scale)
 
     @staticmethod
     def summed_seconds(duration_s: float) -> float:
@@ -101,7 +111,7 @@ class GyroResidual:
     window follows with a lag); white_sigma (rad): a movement's own error beside them (the samples' noise summed,
     0.02° over a 4 s gait at the datasheet's 0.005 °/s/√Hz, and what else moves the sum: the body's tilt on
     its legs, cross-axis sensitivity), the filter's turn_sigma when it keeps these states."""
-    scale_sigma: float = 0.015
+    scale_sigma: float = GYRO_SCALE_TOLERANCE
     rate_sigma: float = math.radians(0.02)
     rate_walk: float = math.radians(0.001)
     white_sigma: float = math.radians(0.1)

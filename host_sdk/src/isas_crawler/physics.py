@@ -20,12 +20,13 @@ from .acoustics import AcousticScene, SonarPhysics
 from . import walking
 from .walking import GaitBias, Walker, WalkingErrors, surface_seed
 
-GYRO_EFFECTS = ("gyro",)
+GYRO_EFFECTS = ("gyro", "gyro_scale")  # the gyro's errors all off; its scale error only (offset, noise kept)
 EFFECTS = acoustics.EFFECTS + walking.EFFECTS + GYRO_EFFECTS
 SONAR_STREAM = 0x50A2  # the sonar's random stream [seed, SONAR_STREAM], apart from the walk's draws
 WALK_STREAM = 0x3A1C
 GYRO_BIAS_STREAM = 0x6B10  # the gyro's per-run offset, its wander and the scale error
 GYRO_NOISE_STREAM = 0x6B11  # the seed of the twin's per-sample gyro noise (the rig draws it)
+GYRO_SESSION_STREAM = 0x6B13  # another session's offset and sensitivity change: [seed, GYRO_SESSION_STREAM, session]
 
 
 @dataclass(frozen=True)
@@ -41,11 +42,15 @@ class GyroErrors:
     scale stay for the run, so every movement's summed turn is off the same way. The filter's motion model
     (motion_model.GYRO_TURN_SIGMA, 0.3°) takes what is left as an independent error per movement; the world does
     not. The switch "gyro" turns them off (the reading is the true rate or turn plus independent noise, the ideal
-    world's gyro). The twin plays the same model per sample in the rig's MPU-6050 (rig `gyro_errors`)."""
+    world's gyro); "gyro_scale" only the scale error (scale_sigma 0: the offset, its wander and the noise stay, and
+    every other draw of the run is the same). The twin plays the same model per sample in the rig's MPU-6050 (rig `gyro_errors`)."""
     offset_sigma: float = math.radians(1.0)  # rad/s: the part's ZRO, N(0, σ) a run (typical parts, not the ±20 max)
     offset_walk: float = math.radians(0.002)  # rad/s per √s: the ZRO's wander (warming)
     offset_drift: float = 0.0  # rad/s per s: a steady drift of the ZRO on top (a board warming at a steady pace)
-    scale_sigma: float = 0.01  # the run's scale error, 1 + N(0, σ)
+    scale_sigma: float = 0.01  # the part's scale error, 1 + N(0, σ)
+    # the sensitivity's change between two sessions of the same part (a calibration and a run: the datasheet's
+    # ±2 % over -40…85 °C is 0.016 %/°C, rooms some 5 °C apart)
+    session_scale_sigma: float = 0.001
     noise_density: float = math.radians(0.005)  # rad/s/√Hz: the rate noise's spectral density (datasheet)
     bandwidth_hz: float = 256.0  # the DLPF's bandwidth at DLPF_CFG 0, the firmware's (reset) setting
 
@@ -57,14 +62,22 @@ class GyroErrors:
 
 class Gyro:
     """One run's z gyro (GyroErrors): a sample at rest reads offset + white noise; a movement's summed turn is
-    true · (1 + scale) + ∫ offset dt + the samples' noise as the firmware sums them; the offset walks with time."""
+    true · (1 + scale) + ∫ offset dt + the samples' noise as the firmware sums them; the offset walks with time.
+    The seed is the part's (the robot's): its scale error and, in session 0 (a run), its offset. Another session of
+    the same part (session >= 1: `crawler calibrate gyro` before the run, calibrate.calibrate_gyro_in_world) has a
+    zero-rate offset of its own and its sensitivity moved by session_scale_sigma (the day's temperature)."""
 
-    def __init__(self, errors: GyroErrors | None, seed=None):
+    def __init__(self, errors: GyroErrors | None, seed=None, session: int = 0):
         self.errors = errors
         seeded = isinstance(seed, (int, np.integer))
         self.rng = np.random.default_rng([int(seed), GYRO_BIAS_STREAM] if seeded else None)
         self.offset = float(self.rng.normal(0.0, errors.offset_sigma)) if errors else 0.0  # rad/s
         self.scale = float(self.rng.normal(0.0, errors.scale_sigma)) if errors else 0.0
+        self.session = int(session)
+        if self.session and errors:
+            day = np.random.default_rng([int(seed), GYRO_SESSION_STREAM, self.session] if seeded else None)
+            self.offset = float(day.normal(0.0, errors.offset_sigma))
+            self.scale += float(day.normal(0.0, errors.session_scale_sigma))
         # the seed of the twin's per-sample noise in the rig (its own stream: the draws above stay as they were)
         self.noise_seed = int(np.random.default_rng([int(seed), GYRO_NOISE_STREAM] if seeded else None)
                               .integers(0, 2 ** 63))
@@ -122,16 +135,17 @@ class Physics:
             raise ValueError(f"unknown physical effect(s) {', '.join(bad)}; known: {', '.join(EFFECTS)}")
         s = [e for e in effects if e in acoustics.EFFECTS]
         w = [e for e in effects if e in walking.EFFECTS]
+        gyro = None if "gyro" in effects or self.gyro is None else (
+            dataclasses.replace(self.gyro, scale_sigma=0.0) if "gyro_scale" in effects else self.gyro)
         return Physics(self.sonar.without(*s) if self.sonar and s else self.sonar,
-                       self.walking.without(*w) if self.walking and w else self.walking,
-                       None if "gyro" in effects else self.gyro)
+                       self.walking.without(*w) if self.walking and w else self.walking, gyro)
 
     def describe(self) -> str:
         if self.is_ideal:
             return "ideal"
         off = [e for e in acoustics.EFFECTS if self.sonar is None or not getattr(self.sonar, e)]
         off += [e for e in walking.EFFECTS if self.walking is None or not getattr(self.walking, e)]
-        off += ["gyro"] if self.gyro is None else []
+        off += ["gyro"] if self.gyro is None else (["gyro_scale"] if self.gyro.scale_sigma == 0 else [])
         return "physical" + (f" without {', '.join(off)}" if off else "")
 
 

@@ -283,8 +283,10 @@ class SimCrawler(BaseCrawler):
     """
 
     def __init__(self, scene: Scene, seed=None, calibration: Calibration | None = None,
-                 body_radius: float = BODY_RADIUS, gyro_sigma: float = GYRO_TURN_SIGMA, physics=None, **kw):
+                 body_radius: float = BODY_RADIUS, gyro_sigma: float = GYRO_TURN_SIGMA, physics=None,
+                 gyro_session: int = 0, **kw):
         super().__init__(calibration=calibration, **kw)
+        self.gyro_session = int(gyro_session)  # physics.Gyro's session: 0 a run, >= 1 another day of the part
         from .physics import Physics
         self.physics = Physics() if physics is None else physics
         if not (math.isfinite(gyro_sigma) and gyro_sigma >= 0):
@@ -326,7 +328,8 @@ class SimCrawler(BaseCrawler):
         p = self.physics
         self._sonar = WorldSonar(self.scene, p.sonar, self.seed) if p.sonar is not None else None
         self._walker = make_walker(self.scene, p.walking, self.seed) if p.walking is not None else None
-        self.gyro = Gyro(p.gyro, self.seed)  # the run's gyro: offset (ZRO) and scale (none in the ideal world)
+        # the run's gyro: offset (ZRO) and scale (none in the ideal world)
+        self.gyro = Gyro(p.gyro, self.seed, self.gyro_session)
 
     @property
     def gait_bias(self):

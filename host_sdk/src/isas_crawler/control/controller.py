@@ -50,9 +50,10 @@ class Controller:
     def __init__(self, crawler, slam, calibration=None, truth=None, runlog=None, walls=None, gyro=False):
         self.crawler = crawler
         self.gyro = bool(gyro)  # after each one-step MOVE, FastSLAM gets the firmware's summed z rate (IMU turn)
-        self.gyro_zero = GyroZero()  # with gyro: the z rate's offset, read at rest after every scan
         self.slam = slam
         self.calibration = calibration or default_calibration()
+        # with gyro: the z rate's offset, read at rest after every scan, and the calibrated scale (calibrate gyro)
+        self.gyro_zero = GyroZero.of(self.calibration)
         self.profiles = self.calibration.profiles
         self.truth = truth
         if runlog is not None and getattr(crawler, "log", None) is None:

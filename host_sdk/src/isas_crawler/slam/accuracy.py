@@ -125,8 +125,9 @@ def _prior_metrics(task):
 
 # scenes/NAME.json walked along scenes/NAME.route.json; alcove is held out: no setting was ever tuned on it
 WORLD_SCENES = ("table", "slanted", "gap", "alcove")
-WORLDS = ("ideal", "ideal, gyro", "physical", "physical, gyro", "physical, gait calibrated")
-DEFAULT_WORLDS = WORLDS[:4]  # the docs' table; "gait calibrated": --world-kinds
+WORLDS = ("ideal", "ideal, gyro", "physical", "physical, gyro", "physical, gait calibrated", "ideal, gyro calibrated",
+          "physical, gyro calibrated")
+DEFAULT_WORLDS = WORLDS[:4]  # the docs' table; "gait calibrated", "gyro calibrated": --world-kinds
 CALIBRATION_SEED = 1000  # the calibration's own walk: never one of the table's seeds
 WORLD_COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "best_particle_final_error_m", "best_particle_max_error_m",
                  "final_heading_error_deg", "max_heading_error_deg",
@@ -161,7 +162,8 @@ def _world_metrics(args):
     physics = Physics.ideal() if world.startswith("ideal") else physics_from_options(off=off)
     fcal = world_calibration(scene_name, physics) if world.endswith("gait calibrated") else None
     return run_experiment(scene, route, particles, seed, physics=physics, filter_calibration=fcal,
-                          model=model, gyro=world.endswith("gyro")).metrics
+                          model=model, gyro=world.endswith(("gyro", "gyro calibrated")),
+                          calibrate_gyro=world.endswith("gyro calibrated")).metrics
 
 
 def run_worlds(seeds=10, first_seed=0, scenes=WORLD_SCENES, worlds=DEFAULT_WORLDS, particles=1000, jobs=None,

@@ -205,7 +205,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
                    best_by: str = "lineage", prior_map: str | None = None, gyro: bool = False, physics=None,
                    filter_calibration=None, cone: float | None = FILTER_CONE, proposal=None,
                    map_model: MapModel | None = None, gyro_model=None, gait_model=None, ess_floor=None,
-                   gyro_sigma: float | None = None) -> ExperimentResult:
+                   gyro_sigma: float | None = None, calibrate_gyro: bool = False) -> ExperimentResult:
     """Walk `route` (profile names; default scenes/table.route.json) in `scene` (default scenes/table.json).
 
     unknown_heading: the true start heading is off by an offset drawn uniformly in +-unknown_heading (from the
@@ -227,6 +227,10 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     gyro_model, gait_model, ess_floor: as make_filter's. gyro_sigma: the white error of a gyro turn the filter is
     told (None: the ideal world's gyro tells its crawler.gyro_sigma; in the physical world the filter's own model,
     FastSLAM.predict's default).
+    calibrate_gyro: with gyro, first `crawler calibrate gyro` in the world (calibrate.calibrate_gyro_in_world: the
+    same robot, its gyro the part of this seed, on a session of its own, turning in place at the scene's start,
+    read by a simulated operator): the filter's calibration gets the fitted scale, which GyroZero divides every
+    turn by; without it the filter's calibration's own gyro (Calibration.gyro; the package's: uncalibrated).
     """
     from .. import sim as simmod
     from ..calibration import default_calibration
@@ -236,12 +240,16 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         route = simmod.load_route(simmod.SCENES_DIR / "table.route.json")
     route = list(route)
     cal = calibration or default_calibration()
+    fcal = filter_calibration or cal
+    if gyro and calibrate_gyro:
+        from ..calibrate import calibrate_gyro_in_world, with_gyro
+        fcal = with_gyro(fcal, calibrate_gyro_in_world(scene, physics, seed=seed, calibration=cal)[1])
     crawler = simmod.SimCrawler(scene, seed=seed, calibration=cal, physics=physics)
     start = np.array(scene.start, dtype=float)
     if unknown_heading:
         offset = np.random.default_rng([seed, 7]).uniform(-unknown_heading, unknown_heading)
         crawler.true_pose = start + np.array([0.0, 0.0, offset])
-    slam = make_filter(particles, filter_calibration or cal, start=start, walls=scene.walls, seed=seed,
+    slam = make_filter(particles, fcal, start=start, walls=scene.walls, seed=seed,
                        likelihood=likelihood, unknown_heading=unknown_heading, resolution=resolution,
                        readings=readings, average_noise=average_noise, model=model, best_by=best_by, cone=cone,
                        proposal=proposal, gyro_model=gyro_model, gait_model=gait_model,
@@ -253,7 +261,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     # world nobody tells the filter, which takes its own model's (FastSLAM.predict's turn_sigma None)
     turn_sigma = gyro_sigma if gyro_sigma is not None else (crawler.gyro_sigma if crawler.physics.gyro is None
                                                             else None)
-    zero = GyroZero()  # with gyro: the z rate's offset, read at rest after every scan (as Controller does)
+    zero = GyroZero.of(fcal)  # with gyro: the z rate's offset read at rest after every scan, the calibrated scale
 
     def rest():
         for _ in range(GYRO_REST_READS if gyro else 0):
@@ -311,6 +319,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         "unknown_heading_rad": float(unknown_heading or 0.0),
         "prior_map": prior_map,
         "gyro": bool(gyro),
+        "gyro_scale_calibrated": float(fcal.gyro.scale) if fcal.gyro.calibrated else None,
         "final_heading_error_rad": float(heading_err[-1]),
         "best_particle_final_error_m": float(best_err[-1]),
         "best_particle_max_error_m": float(best_err.max()),
