@@ -190,6 +190,56 @@ def test_script_timeout_bounds_an_endless_reply(front):
     assert time.monotonic() - start < 1.5
 
 
+class SketchClock:
+    """The sketch's time as the twin gives it (RestFront's clock): the wall clock times `rate` (0: time stands,
+    a busy host holding the twin's time), or a failure (the rig gone)."""
+
+    def __init__(self, rate):
+        self.rate = rate
+        self.t0 = time.monotonic()
+
+    def __call__(self):
+        if self.rate is None:
+            raise RuntimeError("rig is not running")
+        return (time.monotonic() - self.t0) * self.rate
+
+
+def test_timeouts_count_the_sketchs_time(front):
+    """socket_timeout counts the sketch's clock, as on the robot: a twin running at a fifth of the wall clock
+    answers in 0.8 s of wall time what took it 0.16 s of its own, within a 0.3 s socket_timeout; a sketch whose
+    clock runs 4x the wall clock is given up after 0.3 s of its time (under 0.3 s of wall time); time that stands
+    still (the world holding the rig's time) ends at WALL_BACKSTOP times the limit in wall time; a clock that
+    fails leaves the wall clock's limit."""
+    from isas_crawler.twin import rest as restmod
+    config = RestConfig(False, HASH, 0.3)
+
+    def late(line, conn):
+        time.sleep(0.8)
+        try:
+            json_reply(line, conn)
+        except OSError:
+            pass
+
+    def silent(line, conn):
+        time.sleep(restmod.WALL_BACKSTOP * 0.3 + 0.5)
+
+    _, slow_twin = front(late, config=config, clock=SketchClock(0.2))
+    r = requests.get(slow_twin.url + "/arduino/status", timeout=5)
+    assert r.status_code == 200 and r.json() == {"echo": "status"}
+    _, fast_twin = front(late, config=config, clock=SketchClock(4.0))
+    start = time.monotonic()
+    assert requests.get(fast_twin.url + "/arduino/status", timeout=5).status_code == 500
+    assert time.monotonic() - start < 0.3
+    _, held = front(silent, config=config, clock=SketchClock(0.0))
+    start = time.monotonic()
+    assert requests.get(held.url + "/arduino/status", timeout=5).status_code == 500
+    assert restmod.WALL_BACKSTOP * 0.3 <= time.monotonic() - start < restmod.WALL_BACKSTOP * 0.3 + 0.4
+    _, gone = front(late, config=config, clock=SketchClock(None))
+    start = time.monotonic()
+    assert requests.get(gone.url + "/arduino/status", timeout=5).status_code == 500
+    assert 0.3 <= time.monotonic() - start < 0.8
+
+
 def test_no_listener_gives_500_could_not_connect():
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))

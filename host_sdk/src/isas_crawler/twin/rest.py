@@ -2,7 +2,8 @@
 
 uhttpd's alias + LuCI's board_plain_socket, emulated: the non-empty path segments joined by '/' plus CR LF go to the
 sketch through the bridge's listener (127.0.0.1:5555 on the robot); everything the sketch writes is read until it
-closes, each read limited to socket_timeout (5 s, else HTTP 500 with an empty body); a `Status:` header block becomes
+closes, each read limited to socket_timeout (5 s of the sketch's time, else HTTP 500 with an empty body; RestFront's
+clock); a `Status:` header block becomes
 the HTTP status and headers. Zero segments give 404 without contacting the sketch. Authentication is LuCI's
 sysauth for secure_rest_api: HTTP Basic (or username/password parameters, or the sysauth cookie) as root with the root
 password or its SHA-256 hex; none gives 401 with `WWW-Authenticate: Basic realm="arduino"`, wrong ones 403.
@@ -40,6 +41,8 @@ log = logging.getLogger("isas_crawler.twin.rest")
 
 ALIASES = ("arduino", "data", "mailbox")   # uhttpd's aliases to LuCI (/etc/httpd.conf on the Yún)
 SCRIPT_TIMEOUT_S = 60.0        # uhttpd's script_timeout: the CGI is killed after this, whatever the sketch does
+READ_SLICE_S = 0.1             # wall seconds between two looks at the clock while a read from the sketch waits
+WALL_BACKSTOP = 4.0            # with a sketch clock: the limits also end after this many times as long in wall time
 MAX_REPLY = 1 << 20            # NOTE: bounded; the sketch's replies are a few hundred bytes
 MAX_BODY = 1 << 16
 BAD_CHARACTER = ERROR_BY_NAME["bad_character"]
@@ -256,13 +259,18 @@ class RestFront:
     bridge_port: a port number, or a callable giving the port the bridge listens on now. before_call(line): run
     before each line goes to the sketch (the Twin brings its world up to date there and draws a MOVE's walking
     errors); its errors are logged, not raised.
+    clock: the sketch's time in seconds (the twin passes the rig's simulated time); socket_timeout and
+    script_timeout count it, as they count the real sketch's time on the robot, so a host too busy to run the twin
+    at its pace does not turn a slow sketch into HTTP 500s the robot would not give; each also ends after
+    WALL_BACKSTOP times as long in wall time (a rig whose time stands). None: the wall clock.
     config: a RestConfig, or a callable giving the one in force now (read per request). data_port: the bridge's
     JSON server for /data and /mailbox (a number or a callable; None: those paths answer 500).
     """
 
     def __init__(self, bridge_port, config=None, port=0, script_timeout=SCRIPT_TIMEOUT_S, before_call=None,
-                 data_port=None):
+                 data_port=None, clock=None):
         self._bridge_port = bridge_port
+        self.clock = clock
         self._data_port = data_port
         self.before_call = before_call
         self._config = config if config is not None else load_rest_config()
@@ -395,26 +403,73 @@ class RestFront:
             message = f"Could not connect to YunServer {exc.errno or 0} {exc.strerror or exc}"
             return 500, [("Content-Type", "text/plain")], message.encode()
         data = bytearray()
-        deadline = time.monotonic() + self.script_timeout
+        sketch = _Limits(self.clock, timeout, self.script_timeout)
         with sock:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             try:
                 sock.sendall(line)
                 while True:
-                    sock.settimeout(max(0.001, min(timeout, deadline - time.monotonic())))
-                    chunk = sock.recv(4096)
-                    if not chunk:
+                    sock.settimeout(READ_SLICE_S)
+                    try:
+                        chunk = sock.recv(4096)
+                    except socket.timeout:
+                        chunk = None
+                    if chunk == b"":
                         break
-                    data += chunk
+                    if chunk:
+                        sketch.read()
+                        data += chunk
+                    over = sketch.over()
+                    if over:
+                        log.info("sketch read timed out (%s) for %r; HTTP 500", over, bytes(line))
+                        return 500, [], b""
                     if len(data) > MAX_REPLY:
                         log.warning("sketch reply over %d B; HTTP 500", MAX_REPLY)
                         return 500, [], b""
-            except socket.timeout:
-                late = time.monotonic() >= deadline
-                log.info("sketch read timed out (%s) for %r; HTTP 500",
-                         "script_timeout" if late else f"{timeout:g} s per read", bytes(line))
-                return 500, [], b""
             except OSError as exc:
                 log.info("sketch connection failed: %s; HTTP 500", exc)
                 return 500, [], b""
         return parse_sketch_reply(bytes(data))
+
+
+class _Limits:
+    """socket_timeout per read and script_timeout per request, counted on the sketch's clock (RestFront's clock),
+    each also ended by WALL_BACKSTOP times as long in wall time; no clock, or one that fails (the rig gone): the
+    wall clock's limits alone."""
+
+    def __init__(self, clock, per_read, whole):
+        self.clock, self.per_read, self.whole = clock, per_read, whole
+        self.wall_start = self.wall_last = time.monotonic()
+        self.start = self.last = self._now()
+
+    def _now(self):
+        """The sketch's time, or None when there is no clock (or it just failed: then none from now on)."""
+        if self.clock is None:
+            return None
+        try:
+            return float(self.clock())
+        except Exception:  # NOTE: the rig gone or not answering: the wall clock decides from now on
+            self.clock = None
+            return None
+
+    def read(self):
+        """Bytes came: the per-read limit starts again."""
+        self.wall_last = time.monotonic()
+        self.last = self._now()
+
+    def over(self):
+        """Which limit has run out ('script_timeout', '5 s per read', each '… (wall clock)'), or None."""
+        wall = time.monotonic()
+        now = self._now()
+        factor = 1.0
+        if now is not None:
+            if now - self.start >= self.whole:
+                return "script_timeout"
+            if now - self.last >= self.per_read:
+                return f"{self.per_read:g} s per read"
+            factor = WALL_BACKSTOP
+        if wall - self.wall_start >= factor * self.whole:
+            return "script_timeout (wall clock)"
+        if wall - self.wall_last >= factor * self.per_read:
+            return f"{self.per_read:g} s per read (wall clock)"
+        return None

@@ -121,6 +121,10 @@ class Twin:
             raise
         return self
 
+    def _sketch_time(self):
+        """Seconds of the sketch's (simulated) time: what the REST front's timeouts count, as on the robot."""
+        return self.rig.time_us() * 1e-6
+
     def _start(self):
         if self.log_dir is None:
             self.log_dir = Path(tempfile.mkdtemp(prefix="isas-twin-"))
@@ -149,7 +153,8 @@ class Twin:
             fd, port_map=port_map, bind_timeout=1.0, any_port_fallback=True, json_port=self.json_port))
         self.shell.start()
         self.rest = RestFront(self._listening_port, self.yun.rest_config, port=self.port,
-                              before_call=self.world.before_command, data_port=self.json_port).start()
+                              before_call=self.world.before_command, data_port=self.json_port,
+                              clock=self._sketch_time).start()
         self.mcu = McuService(self.yun.socket_path, {
             "flash": self._tool_flash, "merge": self._tool_merge,
             "kill-bridge": self._tool_kill_bridge, "reset": self._tool_reset}).start()
