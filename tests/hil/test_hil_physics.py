@@ -253,3 +253,25 @@ def test_a_busy_world_holds_the_twins_time_and_a_turn_still_reaches_the_yaw_sum(
         crawler.close()
     world.stop()
     assert twin.rig.lease()["lease_us"] == 0
+
+
+def test_calibrate_gyro_through_the_firmware_in_the_physical_twin(fresh_twin):
+    """`crawler calibrate gyro` in the twin (runs.demo.calibrate_gyro_in_twin, what `crawler demo --calibrate-gyro`
+    runs first): the crawler turns in place through the firmware, each MOVE's yaw sum less the zero rate read at
+    rest, a simulated operator reads the twin's world; the fit finds the part's scale (the world's gyro) within
+    its standard error, and the crawler stands at the start again."""
+    from types import SimpleNamespace
+    from isas_crawler.runs.demo import calibrate_gyro_in_twin
+    scene = sim.load_scene(sim.default_scene_path())
+    twin = fresh_twin(seed=13, physics=Physics(), motion_noise=None)
+    assert abs(twin.world.gyro.scale) > 0.02  # seed 13's part reads turns 2.6 % short
+    crawler = Crawler.connect(twin.url, password="arduino", timeout=30)
+    try:
+        target = SimpleNamespace(crawler=crawler, twin=twin, truth=lambda: twin.world.wait_rest(timeout=30))
+        cal, fit = calibrate_gyro_in_twin(target, scene, seed=13, turns=1, series=2)
+    finally:
+        crawler.close()
+    assert fit.series == 2 and fit.scale_sigma < 0.002
+    assert abs(fit.scale - twin.world.gyro.scale) < 4 * fit.scale_sigma + 0.001, (fit, twin.world.gyro.scale)
+    assert cal.gyro.scale == fit.scale and cal.gyro.calibrated
+    assert np.allclose(twin.world.true_pose, scene.start)

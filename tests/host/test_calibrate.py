@@ -132,3 +132,50 @@ def test_calibrate_gyro_in_the_physical_world_measures_the_parts_scale(seed):
     _, ideal = calibrate.calibrate_gyro_in_world(load_scene(default_scene_path()), Physics().without("gyro"),
                                                  seed=seed)
     assert abs(ideal.scale) < 4 * ideal.scale_sigma  # the ideal gyro has no scale error to find
+
+
+def test_gyro_zero_turn_sigma_is_what_the_sdk_knows_of_a_turn():
+    from isas_crawler.motion_model import GYRO_TURN_FLOOR, GYRO_TURN_SIGMA, GyroZero
+    zero = GyroZero(scale_sigma=0.01)
+    assert zero.turn_sigma(0.3, 4.0) == GYRO_TURN_SIGMA  # no reads yet: the assumed figure
+    reads = np.random.default_rng(2).normal(0.02, 0.0014, 30)
+    for r in reads:
+        zero.rest(r)
+    window = reads[-zero.window:]
+    rate = np.std(window, ddof=1) / math.sqrt(len(window)) * GyroZero.summed_seconds(4.0)
+    assert zero.turn_sigma(0.3, 4.0) == pytest.approx(math.sqrt(rate ** 2 + 0.003 ** 2 + GYRO_TURN_FLOOR ** 2))
+    assert zero.turn_sigma(-0.3, 4.0) == zero.turn_sigma(0.3, 4.0) > zero.turn_sigma(0.0, 4.0) > GYRO_TURN_FLOOR
+
+
+def test_calibrated_turns_in_the_physical_world_are_as_good_as_gyro_zero_says():
+    """After `crawler calibrate gyro` (its own session), a run's corrected turns are off by about turn_sigma: the
+    scale left is the fit's, the zero rate's error what its reads' spread says."""
+    from isas_crawler.motion_model import GYRO_REST_READS, GyroZero
+    from isas_crawler.physics import Physics
+    from isas_crawler.sim import SimCrawler, default_scene_path, load_scene
+    scene = load_scene(default_scene_path())
+    cal, fit = calibrate.calibrate_gyro_in_world(scene, Physics(), seed=13)
+    c = SimCrawler(scene, seed=13, calibration=cal)
+    raw, zero = GyroZero(), GyroZero.of(cal)
+    z, z_raw = [], []
+    for k in range(120):
+        for _ in range(GYRO_REST_READS):
+            r = c.imu()
+            zero.rest(r)
+            raw.rest(r)
+        before = c.true_pose[2]
+        result = c.walk(("turn_left", "forward", "turn_right", "turn_left")[k % 4])
+        true = (c.true_pose[2] - before + math.pi) % (2 * math.pi) - math.pi
+        if math.hypot(*(c.true_pose[:2] - np.array(scene.start[:2]))) > 0.3:
+            c.true_pose = scene.start  # keep clear of the walls (an operator carries it back)
+        for _ in range(GYRO_REST_READS):
+            r = c.imu()
+            zero.rest(r)
+            raw.rest(r)
+        turn = c.imu().turn
+        z.append((zero.correct(turn, result.duration) - true) / zero.turn_sigma(true, result.duration))
+        z_raw.append((raw.correct(turn, result.duration) - true) / zero.turn_sigma(true, result.duration))
+    z, z_raw = np.array(z), np.array(z_raw)
+    assert 0.5 < np.sqrt(np.mean(z ** 2)) < 1.3
+    # uncalibrated, the part's -2.6 % misreads every 17° turn by 0.45°, four times what the calibrated sigma allows
+    assert np.sqrt(np.mean(z_raw ** 2)) > 2

@@ -185,11 +185,12 @@ def test_controller_over_an_unreachable_robot_fails_clearly():
     robot.close()
 
 
-@pytest.mark.parametrize("heading_deg,gyro", [(None, False), (10.0, False), (None, True)])
-def test_sim_through_the_controller_matches_the_slam_experiment(heading_deg, gyro):
+@pytest.mark.parametrize("heading_deg,gyro,calibrate", [(None, False, False), (10.0, False, False),
+                                                       (None, True, False), (None, True, True)])
+def test_sim_through_the_controller_matches_the_slam_experiment(heading_deg, gyro, calibrate):
     """The controller's path (crawler API, run log) and slam.experiment's direct loop see the same world and the
     same filter: the figures of `crawler sim` and of the SLAM's accuracy table agree run for run, with the gyro
-    (the IMU's turn after each MOVE) too."""
+    (the IMU's turn after each MOVE, GyroZero's turn_sigma) too, and with the gyro calibrated first."""
     import math
 
     from isas_crawler.runs.headless import simulate
@@ -197,10 +198,12 @@ def test_sim_through_the_controller_matches_the_slam_experiment(heading_deg, gyr
     from isas_crawler.slam.experiment import run_experiment
     scene = load_scene(ROOT / "scenes" / "table.json")
     route = load_route(ROOT / "scenes" / "table.route.json")[:25]
-    ctl, m = simulate(scene, route, 50, 4, unknown_heading_deg=heading_deg, gyro=gyro)
+    ctl, m = simulate(scene, route, 50, 4, unknown_heading_deg=heading_deg, gyro=gyro, calibrate_gyro=calibrate)
     r = run_experiment(scene, route, 50, 4, unknown_heading=math.radians(heading_deg) if heading_deg else None,
-                       gyro=gyro)
+                       gyro=gyro, calibrate_gyro=calibrate)
     assert m["gyro"] == r.metrics["gyro"] == gyro
+    assert m["gyro_scale_calibrated"] == r.metrics["gyro_scale_calibrated"]
+    assert (m["gyro_scale_calibrated"] is not None) == calibrate
     np.testing.assert_allclose(np.array(ctl.true_route), r.true_poses)
     np.testing.assert_allclose(np.array(ctl.est_route), r.est_poses)
     assert m["final_error_m"] == pytest.approx(r.metrics["final_error_m"])

@@ -210,14 +210,17 @@ def test_strict_map_quality_counts_free_cells_behind_walls_wrong():
 def test_physical_world_table(capsys):
     """accuracy --worlds: the ideal and the physical world side by side, the strict map quality, heading errors."""
     from isas_crawler.slam import accuracy
-    rows = accuracy.run_worlds(seeds=1, first_seed=3, scenes=("gap",), worlds=("ideal", "physical", "physical, gyro"),
-                               particles=20, jobs=1, progress=lambda m: None)
-    assert [r["world"] for r in rows] == ["ideal", "physical", "physical, gyro"]
+    worlds = ("ideal", "physical", "physical, gyro", "physical, gyro calibrated")
+    rows = accuracy.run_worlds(seeds=1, first_seed=3, scenes=("gap",), worlds=worlds, particles=20, jobs=1,
+                               progress=lambda m: None)
+    assert [r["world"] for r in rows] == list(worlds)
     scene, route = accuracy._scene_and_route("gap")
     direct = run_experiment(scene, route, 20, 3).metrics
     assert direct["world"] == "physical" and not direct["gyro"]
     assert rows[1]["max_error_m"] == pytest.approx(direct["max_error_m"])
     assert rows[2]["max_error_m"] == pytest.approx(run_experiment(scene, route, 20, 3, gyro=True).metrics["max_error_m"])
+    calibrated = run_experiment(scene, route, 20, 3, gyro=True, calibrate_gyro=True).metrics
+    assert rows[3]["max_error_m"] == pytest.approx(calibrated["max_error_m"]) and calibrated["gyro_scale_calibrated"]
     with pytest.raises(ValueError, match="unknown world"):
         accuracy.run_worlds(seeds=1, worlds=("physical, laser",))
     for r in rows:

@@ -26,6 +26,9 @@ GYRO_TURN_SIGMA = math.radians(0.3)
 GYRO_STREAM = 11  # the gyro's noise: random stream [seed, GYRO_STREAM], apart from the world's motion draws
 GYRO_REST_READS = 5  # IMU reads at rest after each scan, for the gyro's zero rate (GyroZero)
 GYRO_ZERO_WINDOW = 2  # rests: a movement's zero rate is the mean of the reads at the rests just before and after it
+# What moves a movement's summed turn that neither the zero rate's estimate nor the scale explains (the body's tilt
+# on its legs, cross-axis sensitivity, the offset's wander within the movement): a floor under GyroZero.turn_sigma.
+GYRO_TURN_FLOOR = math.radians(0.1)
 
 
 class GyroZero:
@@ -45,13 +48,17 @@ class GyroZero:
     rests: in the twin's physical world, whose offset wanders over the whole simulated time, it lagged the
     wander by some 0.1 °/s and the demo's heading by 9° over the route: docs/twin.md.)"""
 
-    def __init__(self, window: int = GYRO_ZERO_WINDOW * GYRO_REST_READS, scale: float = 0.0):
+    def __init__(self, window: int = GYRO_ZERO_WINDOW * GYRO_REST_READS, scale: float = 0.0,
+                 scale_sigma: float = GYRO_SCALE_TOLERANCE):
         if int(window) < 1:
             raise ValueError(f"window must be >= 1 reading, got {window!r}")
         if not (math.isfinite(scale) and abs(scale) < 0.2):
             raise ValueError(f"scale must be a number within +-0.2, got {scale!r}")
+        if not (math.isfinite(scale_sigma) and scale_sigma >= 0):
+            raise ValueError(f"scale_sigma must be finite and >= 0, got {scale_sigma!r}")
         self.window = int(window)
         self.scale = float(scale)
+        self.scale_sigma = float(scale_sigma)
         self._reads = collections.deque(maxlen=self.window)
         self.rate = 0.0  # rad/s: the offset's estimate (0 until a reading came)
 
@@ -59,7 +66,8 @@ class GyroZero:
     def of(cls, calibration, **kw) -> "GyroZero":
         """The zero-rate estimate with the calibration's gyro scale (Calibration.gyro; None: the default file's)."""
         from .calibration import default_calibration
-        return cls(scale=(calibration or default_calibration()).gyro.scale, **kw)
+        g = (calibration or default_calibration()).gyro
+        return cls(scale=g.scale, scale_sigma=g.scale_sigma, **kw)
 
     @property
     def n(self) -> int:
@@ -78,6 +86,17 @@ class GyroZero:
         """The movement's turn (rad) less the offset over the time the firmware summed it (the MOVE's duration s
         plus IMU_YAW_SETTLE_MS), through the calibrated scale: (turn - rate * T) / (1 + scale)."""
         return (turn - self.rate * self.summed_seconds(duration_s)) / (1.0 + self.scale)
+
+    def turn_sigma(self, turn: float, duration_s: float) -> float:
+        """The standard deviation of correct(turn, duration_s), from what the SDK knows: the zero rate's estimate
+        (the spread of its reads at rest over √n, times the summed span), the scale's (scale_sigma times the turn:
+        the datasheet's tolerance until `crawler calibrate gyro`, then the fit's), and GYRO_TURN_FLOOR. Fewer
+        than two reads: GYRO_TURN_SIGMA, the assumed figure."""
+        if len(self._reads) < 2:
+            return GYRO_TURN_SIGMA
+        spread = float(np.std(np.fromiter(self._reads, float), ddof=1))
+        rate = spread / math.sqrt(len(self._reads)) * self.summed_seconds(duration_s)
+        return math.sqrt(rate ** 2 + (self.scale_sigma * float(turn)) ** 2 + GYRO_TURN_FLOOR ** 2)
 
     @staticmethod
     def summed_seconds(duration_s: float) -> float:

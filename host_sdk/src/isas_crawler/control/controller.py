@@ -137,7 +137,12 @@ class Controller:
         # the gyro's sum is read after the scan: the firmware sums IMU_YAW_SETTLE_MS past the gait
         self._rest_gyro()
         turn = self._measured_turn() if self.gyro and steps == 1 else None
-        self._predict(profile, steps, None if turn is None else self.gyro_zero.correct(turn, _duration(reply)))
+        if turn is None:
+            self._predict(profile, steps, None)
+        else:  # less the zero rate, through the calibrated scale, with what GyroZero knows of its error
+            d = _duration(reply)
+            turn = self.gyro_zero.correct(turn, d)
+            self._predict(profile, steps, turn, self.gyro_zero.turn_sigma(turn, d))
         self._update(ranges)
         self._record(name, ranges, truth)
         self.elapsed_s += time.monotonic() - t0
@@ -146,9 +151,9 @@ class Controller:
         self.slam.update(ranges)
         self.scans.append(np.array([np.nan if r is None else r for r in ranges], dtype=float))
 
-    def _predict(self, profile, steps, turn):
+    def _predict(self, profile, steps, turn, turn_sigma=None):
         for _ in range(steps):
-            self.slam.predict(profile, turn=turn)
+            self.slam.predict(profile, turn=turn, turn_sigma=turn_sigma)
 
     def _rest_gyro(self):
         """With gyro: GYRO_REST_READS IMU readings while the crawler stands, for the z rate's offset (GyroZero);

@@ -38,6 +38,9 @@ def register(subparsers):
                    help="each step's prediction also gets the IMU's summed z rate over the MOVE, less the offset "
                         "read at rest (docs/slam.md; default on, as in crawler demo: the robot has the IMU; "
                         "--no-gyro: the sonar and the gait alone, the report's experiment)")
+    p.add_argument("--calibrate-gyro", action="store_true",
+                   help="first `crawler calibrate gyro` with the simulated robot of --seed (whole turns in place, "
+                        "read by a simulated operator), and predict with the gyro scale it fitted")
     p.add_argument("--out", metavar="DIR", default="out/sim", help="output directory (default out/sim)")
     add_physics_options(p)
     p.set_defaults(func=main_sim)
@@ -74,6 +77,9 @@ def register(subparsers):
                    help="FastSLAM also predicts with the IMU's turn after each MOVE, the firmware's sum of the "
                         "twin's gyro less the offset read at rest (default on, as the robot has the IMU; "
                         "--no-gyro: the sonar and the gait alone, the report's experiment)")
+    p.add_argument("--calibrate-gyro", action="store_true",
+                   help="first `crawler calibrate gyro` in the twin (whole turns in place at the start, read off "
+                        "the twin's world by a simulated operator), then the route from the start again")
     add_physics_options(p, "the twin's")
     p.set_defaults(func=main_demo)
 
@@ -159,7 +165,8 @@ def main_sim(args) -> int:
         return 0
     with progress_bar(names if isinstance(names, int) else len(names), "sim") as bar:
         _, m = simulate(scene, names, args.particles, args.seed, args.likelihood, args.unknown_heading, out=out,
-                        progress=bar, title=scene.name, gyro=args.gyro, physics=physics)
+                        progress=bar, title=scene.name, gyro=args.gyro, physics=physics,
+                        calibrate_gyro=args.calibrate_gyro)
     print(_summary_line("sim", m))
     print(f"written: {', '.join(m['files'].values())}", file=sys.stderr)
     return 0

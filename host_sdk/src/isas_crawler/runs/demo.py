@@ -32,10 +32,12 @@ def default_route_path(scene_path) -> Path:
 
 def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, steps=None, speed=DEFAULT_SPEED,
              seed=0, firmware=None, rig=None, say=None, progress_stream=None, gyro=DEFAULT_GYRO,
-             physics=None) -> dict:
+             physics=None, calibrate_gyro=False) -> dict:
     """Run the demo; returns the metrics (with the files written). Raises targets.TargetError if the twin
     cannot start. gyro: each step's prediction also gets the IMU's turn, the firmware's sum of the twin's gyro
-    (Controller(gyro=True)). physics: the twin's world (physics.Physics; None: the physical one)."""
+    (Controller(gyro=True)). physics: the twin's world (physics.Physics; None: the physical one). calibrate_gyro:
+    first calibrate_gyro_in_twin (`crawler calibrate gyro` through the firmware, at the start), and the controller
+    predicts with the fitted scale; the crawler is then put back at the start for the route."""
     say = say or (lambda text: print(f"demo: {text}", flush=True))
     t_start = time.monotonic()
     cal = default_calibration()
@@ -59,6 +61,12 @@ def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, 
     try:
         twin_s = time.monotonic() - t0
         say(f"twin up in {twin_s:.1f} s; REST at {target.twin.url}/arduino/")
+        gyro_fit = None
+        if gyro and calibrate_gyro:
+            say("calibrating the gyro in the twin: whole turns in place at the start …")
+            cal, gyro_fit = calibrate_gyro_in_twin(target, scene, seed, cal)
+            say(f"gyro scale error {gyro_fit.scale * 100:+.3f} % ± {gyro_fit.scale_sigma * 100:.3f} %; "
+                "the crawler is back at the start")
         slam = headless.make_slam(particles, cal, scene.start, scene.walls, seed=int(seed))
         ctl = Controller(target.crawler, slam, cal, truth=target.truth, walls=scene.walls, gyro=gyro)
         headless.record_frames(ctl)
@@ -89,7 +97,8 @@ def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, 
         log.close()
     say("writing the figures …")
     metrics = ctl.metrics(seed=seed, target="twin", source="demo", scene=scene.name, speed=speed,
-                          world=world, **headless.map_metrics(ctl.slam, scene.walls, scene.start, ctl.published_map()),
+                          world=world, gyro_scale_calibrated=None if gyro_fit is None else gyro_fit.scale,
+                          **headless.map_metrics(ctl.slam, scene.walls, scene.start, ctl.published_map()),
                           twin_start_s=round(twin_s, 2), walk_s=round(walk_s, 2))
     paths = headless.write_outputs(out, ctl, metrics, "demo")
     paths["log"] = out / headless.RUN_LOG
@@ -98,6 +107,22 @@ def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, 
     metrics["failure"] = failure
     paths["metrics"].write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
     return metrics
+
+
+def calibrate_gyro_in_twin(target, scene, seed=0, calibration=None, turns=None, series=None):
+    """`crawler calibrate gyro` through the firmware in a running twin (targets.open_twin): the crawler turns in
+    place from the scene's start, a simulated operator reads the twin's world (calibrate.HeadingReader on the
+    target's truth), and the crawler is put back at the start (as an operator carries it), which the twin's
+    world takes (World.set_pose). Returns (the calibration with the fitted gyro scale, the fit). The twin's
+    gyro is the part of its seed on the same day (no session change: calibrated just before the run)."""
+    from .. import calibrate
+    cal = calibration or default_calibration()
+    series = calibrate.collect_gyro(target.crawler, calibrate.HeadingReader(target.truth, seed),
+                                    calibrate.GYRO_TURNS if turns is None else turns,
+                                    calibrate.GYRO_SERIES if series is None else series)
+    fit = calibrate.fit_gyro(series)
+    target.twin.world.set_pose(scene.start)
+    return calibrate.with_gyro(cal, fit), fit
 
 
 def summary(metrics) -> str:
@@ -130,7 +155,7 @@ def main_demo(args) -> int:
     try:
         metrics = run_demo(args.out, args.scene, args.route, args.particles, args.steps, args.speed, args.seed,
                            args.firmware, args.rig, gyro=DEFAULT_GYRO if args.gyro is None else args.gyro,
-                           physics=_physics(args))
+                           physics=_physics(args), calibrate_gyro=args.calibrate_gyro)
     except targets.TargetError as e:
         print(f"crawler demo: {e}", file=sys.stderr)
         return 1

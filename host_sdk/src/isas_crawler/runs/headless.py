@@ -124,15 +124,21 @@ def map_metrics(slam: FastSLAM, walls, start=None, published=None) -> dict:
 
 def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_heading_deg=None, out=None,
              calibration=None, progress=None, figures=True, title="", gyro=False,
-             physics=None) -> tuple[Controller, dict]:
+             physics=None, calibrate_gyro=False) -> tuple[Controller, dict]:
     """One simulated run: SimCrawler in `scene` walking `route` (motion names, or an int K: K motions chosen by a
     Pilot from the true pose), FastSLAM live; writes the outputs to `out` (and route.json, the motions walked).
 
     unknown_heading_deg: the true start heading is off by a seeded uniform amount within ± this, and the SLAM
     starts with that uniform prior (the report's real crawler never started at exactly 0°). gyro: each step's
     prediction also gets the IMU's turn (Controller), as slam.experiment.run_experiment(gyro=True) does.
-    physics: the world (physics.Physics; None: the physical one; Physics.ideal(): the world before issue 13)."""
+    physics: the world (physics.Physics; None: the physical one; Physics.ideal(): the world before issue 13).
+    calibrate_gyro: first `crawler calibrate gyro` with the robot of this seed (calibrate.calibrate_gyro_in_world,
+    a session of its own), and the controller's calibration takes the fitted scale (GyroZero)."""
     cal = calibration or default_calibration()
+    fcal = cal
+    if gyro and calibrate_gyro:
+        from ..calibrate import calibrate_gyro_in_world
+        fcal, fit = calibrate_gyro_in_world(scene, physics, seed=seed, calibration=cal)
     nominal = tuple(float(v) for v in scene.start)
     uh = math.radians(unknown_heading_deg) if unknown_heading_deg else None
     log = RunLog(Path(out) / RUN_LOG) if out is not None else None
@@ -145,7 +151,7 @@ def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_h
         off = float(np.random.default_rng([int(seed), 7]).uniform(-uh, uh))
         crawler.true_pose = np.array(nominal) + np.array([0.0, 0.0, off])
     slam = make_slam(particles, cal, nominal, scene.walls, seed=seed, likelihood=likelihood, unknown_heading=uh)
-    ctl = Controller(crawler, slam, cal, truth=lambda: crawler.true_pose, walls=scene.walls, gyro=gyro)
+    ctl = Controller(crawler, slam, fcal, truth=lambda: crawler.true_pose, walls=scene.walls, gyro=gyro)
     if out is not None and figures:
         record_frames(ctl)
     if isinstance(route, int):
@@ -158,6 +164,7 @@ def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_h
             log.close()
     metrics = ctl.metrics(seed=seed, scene=scene.name, target="sim", unknown_heading_deg=unknown_heading_deg,
                           world=crawler.physics.describe(),
+                          gyro_scale_calibrated=fcal.gyro.scale if fcal.gyro.calibrated else None,
                           wall_s=round(time.monotonic() - t0, 3),
                           **map_metrics(slam, scene.walls, scene.start, ctl.published_map()))
     if out is not None and figures:

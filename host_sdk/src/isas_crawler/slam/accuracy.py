@@ -6,8 +6,9 @@
                                                                        and whether the filter's belief is honest)
     python -m isas_crawler.slam.accuracy --worlds [--seeds 10] [--scenes table,slanted,gap,alcove] [--physics-off E,..]
                                          [--world-kinds "ideal;ideal, gyro;physical;physical, gyro"]
-                                         (the ideal world against the physical one, side by side, each without and
-                                         with the gyro; "physical, gait calibrated" on request)
+                                         (the ideal world against the physical one, side by side, each without the
+                                         gyro, with it, and with it calibrated first (`crawler calibrate gyro` in
+                                         the world); "physical, gait calibrated" on request)
 
 The tables of sessions 1-4 (run, --prior-maps) are the ideal world (physics.Physics.ideal()): the report's
 experiment; --worlds puts the physical world beside it. The issue's figures are medians over seeds 0-9. A median of ten maxima moves by about a centimetre between two
@@ -125,9 +126,9 @@ def _prior_metrics(task):
 
 # scenes/NAME.json walked along scenes/NAME.route.json; alcove is held out: no setting was ever tuned on it
 WORLD_SCENES = ("table", "slanted", "gap", "alcove")
-WORLDS = ("ideal", "ideal, gyro", "physical", "physical, gyro", "physical, gait calibrated", "ideal, gyro calibrated",
-          "physical, gyro calibrated")
-DEFAULT_WORLDS = WORLDS[:4]  # the docs' table; "gait calibrated", "gyro calibrated": --world-kinds
+WORLDS = ("ideal", "ideal, gyro", "ideal, gyro calibrated", "physical", "physical, gyro", "physical, gyro calibrated",
+          "physical, gait calibrated")
+DEFAULT_WORLDS = WORLDS[:6]  # the docs' table; "gait calibrated": --world-kinds
 CALIBRATION_SEED = 1000  # the calibration's own walk: never one of the table's seeds
 WORLD_COLUMNS = ("final_error_m", "max_error_m", "mean_error_m", "best_particle_final_error_m", "best_particle_max_error_m",
                  "final_heading_error_deg", "max_heading_error_deg",
@@ -170,7 +171,8 @@ def run_worlds(seeds=10, first_seed=0, scenes=WORLD_SCENES, worlds=DEFAULT_WORLD
                model=None, physics_off="", progress=None):
     """One row per scene and world (WORLDS): medians (and the worst) over the seeds of the experiment in the ideal
     world and in the physical one, each without and with the gyro (the filter gets every movement's turn as the
-    IMU summed it, less the offset read at rest: run_experiment's gyro), or in the physical world with the gait
+    IMU summed it, less the offset read at rest: run_experiment's gyro), with the gyro calibrated first (`crawler
+    calibrate gyro` with the seed's robot: run_experiment's calibrate_gyro), or in the physical world with the gait
     calibrated there."""
     bad = [w for w in worlds if w not in WORLDS]
     if bad:

@@ -225,8 +225,9 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     the best particle's own map (what the filter localises on); published_map_* are the map rebuilt at the end
     from the best particle's path and every reading (publish.rebuild_map, GMapping's way), the map a user gets.
     gyro_model, gait_model, ess_floor: as make_filter's. gyro_sigma: the white error of a gyro turn the filter is
-    told (None: the ideal world's gyro tells its crawler.gyro_sigma; in the physical world the filter's own model,
-    FastSLAM.predict's default).
+    told (None: what the SDK knows of each turn, GyroZero.turn_sigma: its zero rate's spread at rest, the
+    calibration's scale_sigma, GYRO_TURN_FLOOR, as Controller does; until session 10 the ideal world told its
+    crawler.gyro_sigma and the physical world took motion_model.GYRO_TURN_SIGMA, the assumed 0.3°).
     calibrate_gyro: with gyro, first `crawler calibrate gyro` in the world (calibrate.calibrate_gyro_in_world: the
     same robot, its gyro the part of this seed, on a session of its own, turning in place at the scene's start,
     read by a simulated operator): the filter's calibration gets the fitted scale, which GyroZero divides every
@@ -257,10 +258,8 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
     grid = slam.grid
     if prior_map is not None:
         set_prior_map(slam, scene, prior_map)
-    # the turn's white error: the ideal world's gyro adds N(0, crawler.gyro_sigma) and says so; in the physical
-    # world nobody tells the filter, which takes its own model's (FastSLAM.predict's turn_sigma None)
-    turn_sigma = gyro_sigma if gyro_sigma is not None else (crawler.gyro_sigma if crawler.physics.gyro is None
-                                                            else None)
+    # the turn's error: what GyroZero knows of it (GyroZero.turn_sigma, as Controller takes it), unless told
+    told = gyro_sigma
     zero = GyroZero.of(fcal)  # with gyro: the z rate's offset read at rest after every scan, the calibrated scale
 
     def rest():
@@ -286,6 +285,7 @@ def run_experiment(scene=None, route=None, particles: int = 1000, seed: int = 0,
         rest()
         # the firmware's sum, in its 0.01° steps, as Controller reads it, less the offset measured at rest
         turn = zero.correct(crawler.imu().turn, moved.duration) if gyro else None
+        turn_sigma = told if told is not None or not gyro else zero.turn_sigma(turn, moved.duration)
         slam.step(name, scan, turn=turn, turn_sigma=turn_sigma, duration=GyroZero.summed_seconds(moved.duration))
         true_poses.append(crawler.true_pose)
         est.append(slam.estimate)
