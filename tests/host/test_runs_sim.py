@@ -283,3 +283,19 @@ def test_replay_with_the_gyro_reproduces_a_gyro_run_and_refuses_a_log_without_it
     assert json.loads((tmp_path / "r4" / "metrics.json").read_text())["gyro"] is False
     assert main(["replay", str(plain_out / "run.jsonl"), "--gyro", "--out", str(tmp_path / "r2")]) == 2
     assert "recorded without --gyro" in capsys.readouterr().err
+
+
+def test_a_calibrated_gyro_run_replays_through_the_same_scale(tmp_path):
+    """`crawler sim --calibrate-gyro` logs the fitted scale in its start record, so `crawler replay` reads the
+    turns through it and reproduces the run's estimate."""
+    from isas_crawler.cli import main
+    from isas_crawler.runs.headless import log_settings
+    run, again = tmp_path / "run", tmp_path / "replay"
+    assert main(["sim", "--steps", "6", "--particles", "30", "--seed", "13", "--calibrate-gyro",
+                 "--out", str(run)]) == 0
+    m = json.loads((run / "metrics.json").read_text())
+    logged = log_settings(read_runlog(run / "run.jsonl"))["gyro_calibration"]
+    assert logged["scale"] == m["gyro_scale_calibrated"] < -0.02  # seed 13's part reads 2.6 % short
+    assert main(["replay", str(run / "run.jsonl"), "--particles", "30", "--seed", "13", "--out", str(again)]) == 0
+    r = json.loads((again / "metrics.json").read_text())
+    assert r["final_error_m"] == pytest.approx(m["final_error_m"]) and r["max_error_m"] == pytest.approx(m["max_error_m"])

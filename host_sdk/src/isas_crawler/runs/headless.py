@@ -144,7 +144,9 @@ def simulate(scene, route, particles=1000, seed=0, likelihood="sonar", unknown_h
     log = RunLog(Path(out) / RUN_LOG) if out is not None else None
     if log is not None:  # the filter's settings: `crawler log convert` replays the same filter over the log
         log.write("start", target="sim", source="sim", particles=int(particles), seed=seed, likelihood=likelihood,
-                  unknown_heading_deg=unknown_heading_deg, gyro=bool(gyro), slam_start=list(nominal))
+                  unknown_heading_deg=unknown_heading_deg, gyro=bool(gyro), slam_start=list(nominal),
+                  **({"gyro_calibration": {"scale": fcal.gyro.scale, "scale_sigma": fcal.gyro.scale_sigma}}
+                     if fcal.gyro.calibrated else {}))
     crawler = SimCrawler(scene, seed=seed, calibration=cal, log=log, physics=physics)
     if uh:
         # seeded as slam.experiment does, so `crawler sim` and the SLAM's accuracy table agree run for run
@@ -287,6 +289,10 @@ def replay(log_path, particles=1000, seed=0, out=None, likelihood="sonar", calib
     state after every step (a FrameRecorder among the controller's observers) even without `out`."""
     cal = calibration or default_calibration()
     records = read_runlog(log_path) if records is None else records
+    logged = log_settings(records)["gyro_calibration"] if calibration is None else None
+    if logged:  # the run's gyro calibration: the replay reads its turns through the same scale
+        from ..calibration import GyroCalibration
+        cal = dataclasses.replace(cal, gyro=GyroCalibration(float(logged["scale"]), float(logged["scale_sigma"])))
     crawler, scene, log_start = open_log(log_path, cal, records)
     gyro = replay_gyro(log_path, crawler, records, gyro)
     truth = crawler.true_pose if crawler.has_truth else None
@@ -316,13 +322,15 @@ def log_settings(records) -> dict:
     unknown start heading and the filter's start): what `crawler log convert` replays. Missing: the defaults of
     `crawler replay`."""
     out = {"particles": 1000, "seed": 0, "likelihood": "sonar", "gyro": False, "unknown_heading_deg": None,
-           "start": None}
+           "start": None, "gyro_calibration": None}
     for r in records:
         if r["type"] == "start" and "particles" in r:
             out.update({k: r[k] for k in ("particles", "seed", "likelihood", "gyro", "unknown_heading_deg")
                         if r.get(k) is not None})
             if r.get("slam_start") is not None:
                 out["start"] = tuple(float(v) for v in r["slam_start"])
+            if isinstance(r.get("gyro_calibration"), dict):  # `crawler sim --calibrate-gyro`'s fitted scale
+                out["gyro_calibration"] = r["gyro_calibration"]
             break
     return out
 
