@@ -85,6 +85,26 @@ def test_demo_with_the_gyro_reads_the_firmware_sum_of_the_twin_turns(tmp_path):
     assert abs(steps[1]["imu"]["yaw_cdeg"]) > 1000  # a turn of some 17 degrees, not a rate left at zero
 
 
+def test_a_demo_with_the_gyro_calibrated_first_replays_as_it_ran(tmp_path):
+    """`crawler demo --calibrate-gyro`: the calibration's turns in place go to a log of their own
+    (GYRO_CALIBRATION_LOG), the run log starts with the route's initial scan and its start record names the fitted
+    scale, so `crawler replay` reads the turns through it and ends where the run's filter ended."""
+    need_twin_parts()
+    from isas_crawler.runs import demo, headless
+    out = tmp_path / "demo"
+    m = demo.run_demo(out, particles=100, steps=2, calibrate_gyro=True, gyro_turns=1, gyro_series=1,
+                      say=lambda text: None)
+    assert m["failure"] is None and m["steps"] == 2 and m["gyro_scale_calibrated"] is not None
+    calibration = read_runlog(out / demo.GYRO_CALIBRATION_LOG)
+    assert sum(r["type"] == "motion" for r in calibration) >= 10  # a whole turn in place, ~17 degrees a MOVE
+    recs = read_runlog(out / headless.RUN_LOG)
+    assert [s["motion"] for s in runlog_steps(recs)][:1] == [None]
+    assert headless.log_settings(recs)["gyro_calibration"]["scale"] == m["gyro_scale_calibrated"]
+    _, again = headless.replay(out / headless.RUN_LOG, particles=100, seed=0)
+    assert again["steps"] == 2
+    assert abs(again["final_error_m"] - m["final_error_m"]) < 1e-9, (again["final_error_m"], m["final_error_m"])
+
+
 def test_demo_without_the_firmware_says_which_make_target(tmp_path):
     r = subprocess.run([CRAWLER, "demo", "--firmware", str(tmp_path / "none.elf"), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=60, cwd=tmp_path)

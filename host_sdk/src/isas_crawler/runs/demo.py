@@ -23,6 +23,7 @@ from . import headless
 DEFAULT_OUT = Path("out") / "demo"
 DEFAULT_SPEED = 4.0  # rig time / wall time: the ~110-motion route takes about 12 min of robot time
 DEFAULT_GYRO = headless.DEFAULT_GYRO  # the demo predicts with the IMU's turn, as crawler sim does (headless.py)
+GYRO_CALIBRATION_LOG = "gyro_calibration.jsonl"  # --calibrate-gyro: the calibration's commands, beside the run log
 
 
 def default_route_path(scene_path) -> Path:
@@ -32,12 +33,14 @@ def default_route_path(scene_path) -> Path:
 
 def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, steps=None, speed=DEFAULT_SPEED,
              seed=0, firmware=None, rig=None, say=None, progress_stream=None, gyro=DEFAULT_GYRO,
-             physics=None, calibrate_gyro=False) -> dict:
+             physics=None, calibrate_gyro=False, gyro_turns=None, gyro_series=None) -> dict:
     """Run the demo; returns the metrics (with the files written). Raises targets.TargetError if the twin
     cannot start. gyro: each step's prediction also gets the IMU's turn, the firmware's sum of the twin's gyro
     (Controller(gyro=True)). physics: the twin's world (physics.Physics; None: the physical one). calibrate_gyro:
     first calibrate_gyro_in_twin (`crawler calibrate gyro` through the firmware, at the start), and the controller
-    predicts with the fitted scale; the crawler is then put back at the start for the route."""
+    predicts with the fitted scale; the crawler is then put back at the start for the route (gyro_turns,
+    gyro_series: the calibration's, default calibrate.GYRO_TURNS and GYRO_SERIES; its commands and replies go to
+    GYRO_CALIBRATION_LOG beside the run log)."""
     say = say or (lambda text: print(f"demo: {text}", flush=True))
     t_start = time.monotonic()
     cal = default_calibration()
@@ -53,8 +56,11 @@ def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, 
     say(f"starting the digital twin: {elf} in simavr ({rig_bin}), speed ×{speed:g} …")
     out.mkdir(parents=True, exist_ok=True)
     log = RunLog(out / headless.RUN_LOG)
-    log.write("start", target="twin", scene=scene.to_dict(), seed=seed, particles=particles, source="demo",
-              firmware=str(elf), speed=speed, gyro=bool(gyro))
+    start = dict(target="twin", scene=scene.to_dict(), seed=seed, particles=particles, source="demo",
+                 firmware=str(elf), speed=speed, gyro=bool(gyro))
+    calibrating = bool(gyro and calibrate_gyro)
+    if not calibrating:
+        log.write("start", **start)
     t0 = time.monotonic()
     target = targets.open_twin(scene, seed, speed, elf, rig_bin, cal, log=log, physics=physics)
     world = target.twin.world.physics.describe()  # the twin is stopped before the metrics are written
@@ -62,9 +68,18 @@ def run_demo(out=DEFAULT_OUT, scene_path=None, route_path=None, particles=1000, 
         twin_s = time.monotonic() - t0
         say(f"twin up in {twin_s:.1f} s; REST at {target.twin.url}/arduino/")
         gyro_fit = None
-        if gyro and calibrate_gyro:
+        if calibrating:
             say("calibrating the gyro in the twin: whole turns in place at the start …")
-            cal, gyro_fit = calibrate_gyro_in_twin(target, scene, seed, cal)
+            # its commands go to a log of their own: the run log is the route's, from its initial scan, as a
+            # replay reads it; its start record names the fitted scale (headless.log_settings)
+            run_log, target.crawler.log = target.crawler.log, RunLog(out / GYRO_CALIBRATION_LOG)
+            try:
+                cal, gyro_fit = calibrate_gyro_in_twin(target, scene, seed, cal, gyro_turns, gyro_series)
+            finally:
+                target.crawler.log.close()
+                target.crawler.log = run_log
+            log.write("start", **start, gyro_calibration={"scale": cal.gyro.scale,
+                                                          "scale_sigma": cal.gyro.scale_sigma})
             say(f"gyro scale error {gyro_fit.scale * 100:+.3f} % ± {gyro_fit.scale_sigma * 100:.3f} %; "
                 "the crawler is back at the start")
         slam = headless.make_slam(particles, cal, scene.start, scene.walls, seed=int(seed))
