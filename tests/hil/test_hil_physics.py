@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from hil_helpers import settled
+from hil_helpers import SPEED, settled
 from isas_crawler import sim
 from isas_crawler.physics import Physics
 from isas_crawler.robot import Crawler
@@ -263,7 +263,8 @@ def test_calibrate_gyro_through_the_firmware_in_the_physical_twin(fresh_twin):
     from types import SimpleNamespace
     from isas_crawler.runs.demo import calibrate_gyro_in_twin
     scene = sim.load_scene(sim.default_scene_path())
-    twin = fresh_twin(seed=13, physics=Physics(), motion_noise=None)
+    # twice the suite's twin speed: 44 MOVEs (the test's time; the twin's lease keeps the world in step)
+    twin = fresh_twin(seed=13, physics=Physics(), motion_noise=None, speed=2 * SPEED)
     assert abs(twin.world.gyro.scale) > 0.02  # seed 13's part reads turns 2.6 % short
     crawler = Crawler.connect(twin.url, password="arduino", timeout=30)
     try:
