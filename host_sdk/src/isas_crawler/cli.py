@@ -141,6 +141,29 @@ def _save(cal, args, what) -> int:
     return 0
 
 
+def _fit_measurements(what, args, recorded, read_csv, measure, saved, write_csv, fit, usage):
+    """The calibrate commands' one shape: the calibration file loaded; the measurements read from the CSV file
+    `recorded`, or taken with --target (measure(cal), written to `saved` by write_csv when given), else `usage`;
+    then fit(measurements). Returns (exit code, None) on a failure — the crawler's (1), bad input (2, as
+    `calibrate WHAT: …`) — else (None, (cal, measurements, fitted))."""
+    from .calibration import load_calibration
+    try:
+        cal = load_calibration(args.calibration)
+        if recorded:
+            measured = read_csv(recorded)
+        elif args.target:
+            measured = measure(cal)
+            if saved:
+                write_csv(measured, saved)
+        else:
+            return _fail(f"calibrate {what}: {usage}"), None
+        return None, (cal, measured, fit(measured))
+    except CrawlerError as e:
+        return _crawler_error(e), None
+    except (ValueError, OSError) as e:
+        return _fail(f"calibrate {what}: {e}"), None
+
+
 def _sim_wall_placer(crawler, sensor):
     """place(d) for a SimCrawler: a wall 1 m wide, d in front of the sensor, across its beam."""
     from .sim import Scene, beam_origin
@@ -166,30 +189,27 @@ def _operator_placer(sensor, assume_yes):
 
 def cmd_calibrate_sonar(args) -> int:
     from . import calibrate
-    from .calibration import load_calibration
-    try:
-        cal = load_calibration(args.calibration)
-        if isinstance(args.readings, str):  # `--readings CSV`, the option's meaning until 0.1 (CHANGELOG.md)
-            args.from_csv, args.readings = args.readings, 10
-        if args.from_csv:
-            readings = calibrate.read_sonar_csv(args.from_csv)
-        elif args.target:
-            with _connect(args, calibration=cal) as c:
-                from .sim import SimCrawler
-                place = (_sim_wall_placer(c, args.sensor) if isinstance(c, SimCrawler)
-                         else _operator_placer(args.sensor, args.yes))
-                distances = args.distances or list(calibrate.REPORT_DISTANCES)
-                readings = calibrate.collect_sonar(c, distances, args.sensor, args.repeats, args.readings, place)
-            if args.save_csv:
-                calibrate.write_sonar_csv(readings, args.save_csv)
-        else:
-            return _fail("calibrate sonar: give --target (take readings) or --from-csv CSV (fit recorded ones)")
+    if isinstance(args.readings, str):  # `--readings CSV`, the option's meaning until 0.1 (CHANGELOG.md)
+        args.from_csv, args.readings = args.readings, 10
+
+    def measure(cal):
+        with _connect(args, calibration=cal) as c:
+            from .sim import SimCrawler
+            place = (_sim_wall_placer(c, args.sensor) if isinstance(c, SimCrawler)
+                     else _operator_placer(args.sensor, args.yes))
+            distances = args.distances or list(calibrate.REPORT_DISTANCES)
+            return calibrate.collect_sonar(c, distances, args.sensor, args.repeats, args.readings, place)
+
+    def fit(readings):
         table = calibrate.sonar_table(readings, args.k)
-        noise = calibrate.fit_sonar_noise(table)
-    except CrawlerError as e:
-        return _crawler_error(e)
-    except (ValueError, OSError) as e:
-        return _fail(f"calibrate sonar: {e}")
+        return table, calibrate.fit_sonar_noise(table)
+
+    code, done = _fit_measurements("sonar", args, args.from_csv, calibrate.read_sonar_csv, measure, args.save_csv,
+                                   calibrate.write_sonar_csv, fit,
+                                   "give --target (take readings) or --from-csv CSV (fit recorded ones)")
+    if done is None:
+        return code
+    cal, _, (table, noise) = done
     print(f"{'distance m':>10} {'n':>5} {'echo':>5} {'mean m':>8} {'std mm':>7} {'filtered m':>10} {'bias mm':>8}")
     for r in table:
         f = (lambda v, s=1.0, w=8, p=4: f"{v * s:>{w}.{p}f}" if v is not None else f"{'-':>{w}}")
@@ -214,32 +234,28 @@ def _operator_meter():
 
 def cmd_calibrate_gait(args) -> int:
     from . import calibrate
-    from .calibration import PROFILE_NAMES, load_calibration
-    try:
-        cal = load_calibration(args.calibration)
-        if args.measurements:
-            measured = calibrate.read_gait_csv(args.measurements)
-        elif args.target:
-            names = args.profile.split(",") if args.profile else list(PROFILE_NAMES)
-            unknown = [n for n in names if n not in PROFILE_NAMES]
-            if unknown:
-                return _fail(f"calibrate gait: unknown profile(s) {', '.join(unknown)}")
-            with _connect(args, calibration=cal) as c:
-                from .sim import SimCrawler
-                measured = {}
-                for name in names:
-                    meter = calibrate.sim_step_meter(c) if isinstance(c, SimCrawler) else _operator_meter()
-                    print(f"{name}: {args.repeats} steps")
-                    measured[name] = calibrate.collect_gait(c, name, args.repeats, meter)
-            if args.save_measurements:
-                calibrate.write_gait_csv(measured, args.save_measurements)
-        else:
-            return _fail("calibrate gait: give --target (walk and measure) or --measurements CSV")
-        fitted = calibrate.fit_gait(measured)
-    except CrawlerError as e:
-        return _crawler_error(e)
-    except (ValueError, OSError) as e:
-        return _fail(f"calibrate gait: {e}")
+    from .calibration import PROFILE_NAMES
+    names = args.profile.split(",") if args.profile else list(PROFILE_NAMES)
+    unknown = [n for n in names if n not in PROFILE_NAMES]
+    if args.target and not args.measurements and unknown:
+        return _fail(f"calibrate gait: unknown profile(s) {', '.join(unknown)}")
+
+    def measure(cal):
+        with _connect(args, calibration=cal) as c:
+            from .sim import SimCrawler
+            measured = {}
+            for name in names:
+                meter = calibrate.sim_step_meter(c) if isinstance(c, SimCrawler) else _operator_meter()
+                print(f"{name}: {args.repeats} steps")
+                measured[name] = calibrate.collect_gait(c, name, args.repeats, meter)
+            return measured
+
+    code, done = _fit_measurements("gait", args, args.measurements, calibrate.read_gait_csv, measure,
+                                   args.save_measurements, calibrate.write_gait_csv, calibrate.fit_gait,
+                                   "give --target (walk and measure) or --measurements CSV")
+    if done is None:
+        return code
+    cal, measured, fitted = done
     for name, (mean, cov) in fitted.items():
         sd = [math.sqrt(max(cov[i][i], 0.0)) for i in range(3)]
         print(f"{name:>10}: mean dx {mean[0] * 100:+.2f} cm, dy {mean[1] * 100:+.2f} cm, "
@@ -270,30 +286,24 @@ class _OperatorHeading:
 
 def cmd_calibrate_gyro(args) -> int:
     from . import calibrate
-    from .calibration import load_calibration
-    try:
-        cal = load_calibration(args.calibration)
-        if args.measurements:
-            series = calibrate.read_gyro_csv(args.measurements)
-        elif args.target:
-            turns = calibrate.GYRO_TURNS if args.turns is None else args.turns
-            n = calibrate.GYRO_SERIES if args.series is None else args.series
-            # the simulated robot of --seed on a session of its own (physics.Gyro): a calibration is not the run
-            sim = args.target == "sim" or args.target.startswith("sim://")
-            with _connect(args, calibration=cal, **({"gyro_session": 1} if sim else {})) as c:
-                reader = calibrate.HeadingReader(lambda: c.true_pose, args.seed) if sim else _OperatorHeading()
-                print(f"gyro: {n} series of {turns} whole turns in place, {', '.join(calibrate.GYRO_PROFILES)} "
-                      "in turn")
-                series = calibrate.collect_gyro(c, reader, turns, n)
-            if args.save_measurements:
-                calibrate.write_gyro_csv(series, args.save_measurements)
-        else:
-            return _fail("calibrate gyro: give --target (turn and read) or --measurements CSV")
-        fit = calibrate.fit_gyro(series)
-    except CrawlerError as e:
-        return _crawler_error(e)
-    except (ValueError, OSError) as e:
-        return _fail(f"calibrate gyro: {e}")
+
+    def measure(cal):
+        turns = calibrate.GYRO_TURNS if args.turns is None else args.turns
+        n = calibrate.GYRO_SERIES if args.series is None else args.series
+        # the simulated robot of --seed on a session of its own (physics.Gyro): a calibration is not the run
+        sim = args.target == "sim" or args.target.startswith("sim://")
+        with _connect(args, calibration=cal, **({"gyro_session": 1} if sim else {})) as c:
+            reader = calibrate.HeadingReader(lambda: c.true_pose, args.seed) if sim else _OperatorHeading()
+            print(f"gyro: {n} series of {turns} whole turns in place, {', '.join(calibrate.GYRO_PROFILES)} "
+                  "in turn")
+            return calibrate.collect_gyro(c, reader, turns, n)
+
+    code, done = _fit_measurements("gyro", args, args.measurements, calibrate.read_gyro_csv, measure,
+                                   args.save_measurements, calibrate.write_gyro_csv, calibrate.fit_gyro,
+                                   "give --target (turn and read) or --measurements CSV")
+    if done is None:
+        return code
+    cal, series, fit = done
     for x in series:
         print(f"{x.profile:>10}: {x.moves} moves, gyro {math.degrees(x.gyro):+.2f}°, read {math.degrees(x.true):+.2f}°")
     print(f"gyro scale error {fit.scale * 100:+.3f} % ± {fit.scale_sigma * 100:.3f} %, zero rate left "

@@ -417,9 +417,8 @@ class RestFront:
                     if chunk == b"":
                         break
                     if chunk:
-                        sketch.read()
                         data += chunk
-                    over = sketch.over()
+                    over = sketch.over(bool(chunk))
                     if over:
                         log.info("sketch read timed out (%s) for %r; HTTP 500", over, bytes(line))
                         return 500, [], b""
@@ -452,15 +451,13 @@ class _Limits:
             self.clock = None
             return None
 
-    def read(self):
-        """Bytes came: the per-read limit starts again."""
-        self.wall_last = time.monotonic()
-        self.last = self._now()
-
-    def over(self):
-        """Which limit has run out ('script_timeout', '5 s per read', each '… (wall clock)'), or None."""
+    def over(self, read=False):
+        """Which limit has run out ('script_timeout', '5 s per read', each '… (wall clock)'), or None; read: bytes
+        came just now, so the per-read limit starts again (one look at each clock either way)."""
         wall = time.monotonic()
         now = self._now()
+        if read:
+            self.wall_last, self.last = wall, now
         factor = 1.0
         if now is not None:
             if now - self.start >= self.whole:
